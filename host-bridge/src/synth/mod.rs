@@ -1,0 +1,1 @@
+//! Synthetic D405-like mouth scenes with ground truth.

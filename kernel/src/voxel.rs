@@ -1,0 +1,432 @@
+//! Streaming, fixed-capacity voxel down-sampling by averaging.
+//!
+//! Points are fed one at a time; nothing but the per-voxel accumulators is stored, so a raw
+//! frame never has to be held in memory. Each occupied voxel is replaced by the mean of its
+//! points, as Open3D's `voxel_down_sample` does.
+//!
+//! # Anchoring
+//! - [`Anchor::World`]: voxel index `floor(p / v)` per axis: a fixed world grid, usable while
+//!   the frame is still streaming in (the device path).
+//! - [`Anchor::Open3d`]: voxel index `floor((p - (min_bound - v/2)) / v)`, Open3D's anchoring,
+//!   which needs the cloud's minimum bound up front (the host knows it when reading a file).
+//!   The voxel set and centroids then match Open3D's on the same cloud.
+//!
+//! # Memory and time
+//! Storage is a caller-provided slice (or array) of [`Voxel`] cells, [`Voxel::SIZE_BYTES`] = 20
+//! bytes each: a 4,096-cell grid costs 80 KiB. The grid is an open-addressing hash table inside
+//! that storage; each push probes at most [`MAX_PROBES`] cells, so a push costs O(1) whatever
+//! the input. With voxel size 0 (no down-sampling) every valid point takes a cell of its own.
+//!
+//! Nothing is lost silently: points that are not finite, whose voxel index does not fit an
+//! `i16`, or that find the grid full are counted in [`GridStats`].
+
+use crate::error::{ConfigError, Error};
+
+/// Smallest accepted voxel edge, millimetres (0 itself means "no down-sampling").
+pub const MIN_VOXEL_MM: f32 = 0.05;
+/// Largest accepted voxel edge, millimetres.
+pub const MAX_VOXEL_MM: f32 = 50.0;
+/// Longest probe sequence one push may walk before the point is counted as dropped.
+pub const MAX_PROBES: usize = 128;
+
+/// How the voxel grid is laid over space.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum Anchor {
+    /// Grid anchored at the camera origin: index `floor(p / v)`.
+    World,
+    /// Open3D's grid: index `floor((p - (min_bound - v/2)) / v)`, `min_bound` in mm.
+    Open3d {
+        /// Per-axis minimum of the whole cloud, millimetres.
+        min_bound_mm: [f32; 3],
+    },
+}
+
+/// One accumulator cell: integer voxel key, point count and the sum of the points relative to
+/// the voxel's corner (so that f32 sums keep their precision far from the origin). After
+/// [`VoxelGrid::finalize`] `sum_mm` holds the absolute centroid instead.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Voxel {
+    key: [i16; 3],
+    count: u16,
+    sum_mm: [f32; 3],
+}
+
+impl Voxel {
+    /// An unused cell; fill storage with it before handing it to [`VoxelGrid::from_storage`].
+    pub const EMPTY: Voxel = Voxel { key: [0; 3], count: 0, sum_mm: [0.0; 3] };
+    /// RAM cost of one cell, bytes.
+    pub const SIZE_BYTES: usize = core::mem::size_of::<Voxel>();
+
+    /// The integer voxel index (meaningless with down-sampling off).
+    pub const fn key(&self) -> [i16; 3] {
+        self.key
+    }
+    /// Number of input points averaged into this cell.
+    pub const fn count(&self) -> u16 {
+        self.count
+    }
+}
+
+const _: () = assert!(Voxel::SIZE_BYTES == 20);
+
+/// Counters of everything that went into a grid, so that no point is lost silently.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct GridStats {
+    /// Points offered to [`VoxelGrid::push`].
+    pub pushed: u32,
+    /// Points stored in a cell (`pushed` minus the three counters below).
+    pub accepted: u32,
+    /// Points with a NaN or infinite coordinate.
+    pub non_finite: u32,
+    /// Points whose voxel index does not fit in an `i16` (too far for this voxel size).
+    pub out_of_range: u32,
+    /// Points dropped because the grid was full (or saturated at `u16::MAX` points per cell).
+    pub dropped_full: u32,
+}
+
+/// A fixed-capacity streaming voxel grid over storage `S` (an array `[Voxel; N]`, a
+/// `&mut [Voxel]` or, on a host, a `Vec<Voxel>`).
+#[derive(Debug, Clone)]
+pub struct VoxelGrid<S> {
+    cells: S,
+    len: usize,
+    voxel_mm: f32,
+    inv_voxel: f32,
+    origin_mm: [f32; 3],
+    finalized: bool,
+    stats: GridStats,
+}
+
+impl<const N: usize> VoxelGrid<[Voxel; N]> {
+    /// An empty grid of `N` cells (`N * 20` bytes) with down-sampling off; `const` so that it
+    /// can live in a `static`. Call [`VoxelGrid::reset`] to choose the voxel size.
+    pub const fn new() -> Self {
+        const { assert!(N > 0 && N <= u32::MAX as usize, "grid capacity must be 1..=u32::MAX") };
+        VoxelGrid {
+            cells: [Voxel::EMPTY; N],
+            len: 0,
+            voxel_mm: 0.0,
+            inv_voxel: 0.0,
+            origin_mm: [0.0; 3],
+            finalized: false,
+            stats: GridStats { pushed: 0, accepted: 0, non_finite: 0, out_of_range: 0, dropped_full: 0 },
+        }
+    }
+}
+
+impl<const N: usize> Default for VoxelGrid<[Voxel; N]> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Checks a voxel edge: 0 (off) or within [`MIN_VOXEL_MM`]..=[`MAX_VOXEL_MM`].
+pub fn validate_voxel_mm(voxel_mm: f32) -> Result<(), ConfigError> {
+    if voxel_mm == 0.0 || (MIN_VOXEL_MM..=MAX_VOXEL_MM).contains(&voxel_mm) {
+        Ok(())
+    } else {
+        Err(ConfigError::VoxelSize)
+    }
+}
+
+impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
+    /// Wraps caller-provided storage; every cell is cleared. Down-sampling starts off.
+    pub fn from_storage(mut cells: S) -> Self {
+        cells.as_mut().fill(Voxel::EMPTY);
+        VoxelGrid {
+            cells,
+            len: 0,
+            voxel_mm: 0.0,
+            inv_voxel: 0.0,
+            origin_mm: [0.0; 3],
+            finalized: false,
+            stats: GridStats::default(),
+        }
+    }
+
+    /// Empties the grid and sets the voxel edge (`0` = keep every point) and anchoring.
+    pub fn reset(&mut self, voxel_mm: f32, anchor: Anchor) -> Result<(), ConfigError> {
+        validate_voxel_mm(voxel_mm)?;
+        let origin_mm = match anchor {
+            Anchor::World => [0.0; 3],
+            Anchor::Open3d { min_bound_mm } => {
+                if !min_bound_mm.iter().all(|v| v.is_finite()) {
+                    return Err(ConfigError::AnchorBound);
+                }
+                let h = voxel_mm * 0.5;
+                [min_bound_mm[0] - h, min_bound_mm[1] - h, min_bound_mm[2] - h]
+            }
+        };
+        let used = if self.finalized { self.len } else { self.cells.as_ref().len() };
+        // Before finalize the occupied cells are scattered over the whole table.
+        self.cells.as_mut()[..used].fill(Voxel::EMPTY);
+        self.len = 0;
+        self.voxel_mm = voxel_mm;
+        self.inv_voxel = if voxel_mm > 0.0 { 1.0 / voxel_mm } else { 0.0 };
+        self.origin_mm = origin_mm;
+        self.finalized = false;
+        self.stats = GridStats::default();
+        Ok(())
+    }
+
+    /// Capacity in cells.
+    pub fn capacity(&self) -> usize {
+        self.cells.as_ref().len()
+    }
+    /// Occupied cells (voxels, or points with down-sampling off).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// True when no point has been stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Voxel edge in millimetres (0 = off).
+    pub fn voxel_mm(&self) -> f32 {
+        self.voxel_mm
+    }
+    /// What happened to every point pushed so far.
+    pub fn stats(&self) -> GridStats {
+        self.stats
+    }
+
+    /// Adds one point (millimetres). Never fails: a point that cannot be stored is counted in
+    /// [`GridStats`]. Points pushed after [`VoxelGrid::finalize`] are counted as dropped.
+    pub fn push(&mut self, p_mm: [f32; 3]) {
+        self.stats.pushed = self.stats.pushed.saturating_add(1);
+        if !(p_mm[0].is_finite() && p_mm[1].is_finite() && p_mm[2].is_finite()) {
+            self.stats.non_finite += 1;
+            return;
+        }
+        if self.finalized {
+            self.stats.dropped_full += 1;
+            return;
+        }
+        if self.voxel_mm == 0.0 {
+            self.push_raw(p_mm);
+        } else {
+            self.push_voxel(p_mm);
+        }
+    }
+
+    fn push_raw(&mut self, p_mm: [f32; 3]) {
+        let cells = self.cells.as_mut();
+        if self.len == cells.len() {
+            self.stats.dropped_full += 1;
+            return;
+        }
+        cells[self.len] = Voxel { key: [0; 3], count: 1, sum_mm: p_mm };
+        self.len += 1;
+        self.stats.accepted += 1;
+    }
+
+    fn push_voxel(&mut self, p_mm: [f32; 3]) {
+        let mut key = [0i16; 3];
+        let mut rel = [0f32; 3];
+        for a in 0..3 {
+            // Open3D divides; so do we, for bit-compatible voxel membership.
+            let f = libm::floorf((p_mm[a] - self.origin_mm[a]) / self.voxel_mm);
+            if !(f >= f32::from(i16::MIN) && f <= f32::from(i16::MAX)) {
+                self.stats.out_of_range += 1;
+                return;
+            }
+            key[a] = f as i16;
+            let corner = self.origin_mm[a] + f * self.voxel_mm;
+            rel[a] = p_mm[a] - corner;
+        }
+        let cells = self.cells.as_mut();
+        let n = cells.len();
+        let mut slot = hash(key) % n;
+        for _ in 0..MAX_PROBES.min(n) {
+            let c = &mut cells[slot];
+            if c.count == 0 {
+                *c = Voxel { key, count: 1, sum_mm: rel };
+                self.len += 1;
+                self.stats.accepted += 1;
+                return;
+            }
+            if c.key == key {
+                if c.count == u16::MAX {
+                    break;
+                }
+                c.count += 1;
+                for a in 0..3 {
+                    c.sum_mm[a] += rel[a];
+                }
+                self.stats.accepted += 1;
+                return;
+            }
+            slot += 1;
+            if slot == n {
+                slot = 0;
+            }
+        }
+        self.stats.dropped_full += 1;
+    }
+
+    /// Turns the accumulators into centroids, packs them at the front of the storage and sorts
+    /// them by voxel key (with down-sampling off, input order is kept), so the output order is
+    /// deterministic. Idempotent. Returns the finished cloud.
+    pub fn finalize(&mut self) -> &[Voxel] {
+        if !self.finalized {
+            let (v, origin) = (self.voxel_mm, self.origin_mm);
+            let cells = self.cells.as_mut();
+            if v > 0.0 {
+                let mut w = 0;
+                for r in 0..cells.len() {
+                    let c = cells[r];
+                    if c.count == 0 {
+                        continue;
+                    }
+                    let inv = 1.0 / f32::from(c.count);
+                    let mut centroid = [0.0; 3];
+                    for a in 0..3 {
+                        let corner = origin[a] + f32::from(c.key[a]) * v;
+                        centroid[a] = corner + c.sum_mm[a] * inv;
+                    }
+                    cells[w] = Voxel { key: c.key, count: c.count, sum_mm: centroid };
+                    w += 1;
+                }
+                cells[w..].fill(Voxel::EMPTY);
+                cells[..w].sort_unstable_by_key(|c| c.key);
+            }
+            self.finalized = true;
+        }
+        &self.cells.as_ref()[..self.len]
+    }
+
+    /// The finished cloud's points (centroids, mm); empty before [`VoxelGrid::finalize`].
+    pub fn points(&self) -> impl ExactSizeIterator<Item = [f32; 3]> + Clone + '_ {
+        let cells: &[Voxel] = if self.finalized { &self.cells.as_ref()[..self.len] } else { &[] };
+        cells.iter().map(|c| c.sum_mm)
+    }
+
+    /// The typed overflow outcome: `Err(CapacityExceeded)` when any point was dropped for
+    /// lack of room, with how many.
+    pub fn check_capacity(&self) -> Result<(), Error> {
+        if self.stats.dropped_full > 0 {
+            Err(Error::CapacityExceeded {
+                capacity: self.capacity() as u32,
+                dropped: self.stats.dropped_full,
+            })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+impl Voxel {
+    /// The centroid, millimetres (valid after [`VoxelGrid::finalize`]).
+    pub const fn centroid_mm(&self) -> [f32; 3] {
+        self.sum_mm
+    }
+}
+
+#[inline]
+fn hash(key: [i16; 3]) -> usize {
+    let h = (key[0] as u16 as u32).wrapping_mul(0x9E37_79B1)
+        ^ (key[1] as u16 as u32).wrapping_mul(0x85EB_CA77)
+        ^ (key[2] as u16 as u32).wrapping_mul(0xC2B2_AE3D);
+    (h ^ (h >> 15)) as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn averages_points_per_voxel_in_key_order() {
+        let mut g = VoxelGrid::<[Voxel; 16]>::new();
+        g.reset(1.0, Anchor::World).unwrap();
+        for p in [[0.2, 0.2, 0.2], [0.4, 0.6, 0.8], [1.5, 0.5, 0.5], [-0.5, 0.0, 0.0]] {
+            g.push(p);
+        }
+        let cells = g.finalize();
+        assert_eq!(cells.len(), 3);
+        assert_eq!(cells[0].key(), [-1, 0, 0]);
+        assert_eq!(cells[1].key(), [0, 0, 0]);
+        assert_eq!(cells[1].count(), 2);
+        let c = cells[1].centroid_mm();
+        assert!((c[0] - 0.3).abs() < 1e-6 && (c[1] - 0.4).abs() < 1e-6 && (c[2] - 0.5).abs() < 1e-6);
+        assert_eq!(cells[2].key(), [1, 0, 0]);
+    }
+
+    #[test]
+    fn open3d_anchor_is_half_a_voxel_below_the_min_bound() {
+        let mut g = VoxelGrid::<[Voxel; 8]>::new();
+        // min bound 10: anchor 9.5; 10.0 and 10.4 share voxel 0, 10.6 is voxel 1.
+        g.reset(1.0, Anchor::Open3d { min_bound_mm: [10.0; 3] }).unwrap();
+        g.push([10.0; 3]);
+        g.push([10.4; 3]);
+        g.push([10.6; 3]);
+        let cells = g.finalize();
+        assert_eq!(cells.len(), 2);
+        assert_eq!(cells[0].key(), [0; 3]);
+        assert_eq!(cells[1].key(), [1; 3]);
+    }
+
+    #[test]
+    fn overflow_is_counted_never_silent() {
+        let mut g = VoxelGrid::<[Voxel; 2]>::new();
+        g.reset(1.0, Anchor::World).unwrap();
+        for i in 0..5 {
+            g.push([i as f32 * 10.0, 0.0, 0.0]);
+        }
+        assert_eq!(g.len(), 2);
+        assert_eq!(g.stats().dropped_full, 3);
+        assert_eq!(g.check_capacity(), Err(Error::CapacityExceeded { capacity: 2, dropped: 3 }));
+        let s = g.stats();
+        assert_eq!(s.pushed, s.accepted + s.non_finite + s.out_of_range + s.dropped_full);
+    }
+
+    #[test]
+    fn non_finite_and_far_points_are_counted() {
+        let mut g = VoxelGrid::<[Voxel; 4]>::new();
+        g.reset(0.05, Anchor::World).unwrap();
+        g.push([f32::NAN, 0.0, 0.0]);
+        g.push([0.0, f32::INFINITY, 0.0]);
+        g.push([1.0e6, 0.0, 0.0]);
+        g.push([1.0, 1.0, 1.0]);
+        let s = g.stats();
+        assert_eq!((s.non_finite, s.out_of_range, s.accepted), (2, 1, 1));
+    }
+
+    #[test]
+    fn voxel_zero_keeps_every_point_in_input_order() {
+        let mut g = VoxelGrid::from_storage([Voxel::EMPTY; 4]);
+        g.reset(0.0, Anchor::World).unwrap();
+        g.push([3.0, 0.0, 0.0]);
+        g.push([1.0, 0.0, 0.0]);
+        g.finalize();
+        let pts: [[f32; 3]; 2] = [[3.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        assert!(g.points().eq(pts.iter().copied()));
+    }
+
+    #[test]
+    fn bad_voxel_sizes_are_rejected() {
+        let mut g = VoxelGrid::<[Voxel; 4]>::new();
+        for v in [-1.0, 0.01, 51.0, f32::NAN, f32::INFINITY] {
+            assert_eq!(g.reset(v, Anchor::World), Err(ConfigError::VoxelSize));
+        }
+        assert_eq!(
+            g.reset(1.0, Anchor::Open3d { min_bound_mm: [f32::NAN, 0.0, 0.0] }),
+            Err(ConfigError::AnchorBound)
+        );
+    }
+
+    #[test]
+    fn reset_after_finalize_clears_everything() {
+        let mut g = VoxelGrid::<[Voxel; 8]>::new();
+        g.reset(1.0, Anchor::World).unwrap();
+        g.push([1.0; 3]);
+        g.finalize();
+        g.reset(1.0, Anchor::World).unwrap();
+        assert!(g.is_empty());
+        g.push([1.0; 3]);
+        assert_eq!(g.finalize()[0].count(), 1);
+    }
+}
