@@ -12,3 +12,4 @@ pub mod fit;
 pub mod voxel;
 
 pub use error::{ConfigError, Degeneracy, Error, Solver};
+pub mod geom;

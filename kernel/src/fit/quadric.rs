@@ -1,0 +1,216 @@
+//! Least-squares quadric surface `w = c0 + c1 u + c2 v + c3 u² + c4 u v + c5 v²` over the
+//! points expressed in a local [`Frame`] (paper Algorithm S1 uses the camera frame itself),
+//! with the paper's fit metrics RMSE, MAE and R² (Eqs. 12-15) on the `w` residuals.
+//!
+//! `u` and `v` are centred on the frame origin and scaled by their RMS radius before the 6x6
+//! normal equations are accumulated, and the system is solved by Cholesky (no iteration).
+
+use nalgebra::{Matrix6, Vector6};
+
+use crate::error::{Degeneracy, Error};
+use crate::geom::{self, is_finite3, towards_camera, Frame};
+
+/// A quadric height field over a local frame. Coefficients are in millimetre units:
+/// `w_mm = c0 + c1 u + c2 v + c3 u² + c4 u v + c5 v²` with `u`, `v` in mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct QuadricSurface {
+    /// The frame the surface is a height field over (`w` along `frame.z`).
+    pub frame: Frame,
+    /// `[c0, c1, c2, c3, c4, c5]`.
+    pub coeffs: [f32; 6],
+}
+
+/// Goodness of fit between the fitted and the actual points (paper Eqs. 12-15).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FitMetrics {
+    /// Root-mean-square residual, mm (Eq. 12).
+    pub rmse_mm: f32,
+    /// Mean absolute residual, mm (Eq. 13).
+    pub mae_mm: f32,
+    /// Coefficient of determination `1 - SS_res / SS_tot`, the baseline being the mean of the
+    /// actual points (Eqs. 14-15). 0 when the points have no spread along `w`.
+    pub r2: f32,
+    /// Points the metrics were computed over.
+    pub count: u32,
+}
+
+impl QuadricSurface {
+    /// Height of the surface above (`w`) local point (`u`, `v`), mm.
+    #[inline]
+    pub fn height_mm(&self, u: f32, v: f32) -> f32 {
+        let c = &self.coeffs;
+        c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
+    }
+    /// `(∂w/∂u, ∂w/∂v)` at (`u`, `v`), dimensionless.
+    #[inline]
+    pub fn gradient(&self, u: f32, v: f32) -> [f32; 2] {
+        let c = &self.coeffs;
+        [c[1] + 2.0 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2.0 * c[5] * v]
+    }
+    /// `w` residual of a camera-frame point: actual minus fitted, mm.
+    #[inline]
+    pub fn residual_mm(&self, p_mm: [f32; 3]) -> f32 {
+        let l = self.frame.to_local(p_mm);
+        l[2] - self.height_mm(l[0], l[1])
+    }
+    /// The surface point above local (`u`, `v`), camera frame, mm.
+    pub fn point_at(&self, u: f32, v: f32) -> [f32; 3] {
+        self.frame.to_camera([u, v, self.height_mm(u, v)])
+    }
+    /// Unit surface normal at local (`u`, `v`), camera frame, oriented towards the camera.
+    pub fn normal_at(&self, u: f32, v: f32) -> Option<[f32; 3]> {
+        let g = self.gradient(u, v);
+        let n = geom::normalize(self.frame.dir_to_camera([-g[0], -g[1], 1.0]))?;
+        Some(towards_camera(n, self.point_at(u, v)))
+    }
+}
+
+/// Fits the quadric height field over `frame` to at least 6 points and reports its metrics.
+pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
+    points: I,
+    frame: &Frame,
+) -> Result<(QuadricSurface, FitMetrics), Error> {
+    // Pass 1: count, RMS radius for scaling, finiteness.
+    let mut n = 0u32;
+    let mut r2_sum = 0.0f32;
+    for p in points.clone() {
+        if !is_finite3(p) {
+            return Err(Error::NonFiniteInput);
+        }
+        let l = frame.to_local(p);
+        r2_sum += l[0] * l[0] + l[1] * l[1];
+        n += 1;
+    }
+    if n < 6 {
+        return Err(Error::TooFewPoints { needed: 6, got: n });
+    }
+    let s = libm::sqrtf(r2_sum / n as f32);
+    if !(s > 1.0e-6) {
+        return Err(Error::Degenerate(Degeneracy::Coincident));
+    }
+    let inv_s = 1.0 / s;
+    // Pass 2: normal equations in scaled coordinates.
+    let mut ata = Matrix6::<f32>::zeros();
+    let mut atb = Vector6::<f32>::zeros();
+    for p in points.clone() {
+        let l = frame.to_local(p);
+        let (u, v) = (l[0] * inv_s, l[1] * inv_s);
+        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        ata += row * row.transpose();
+        atb += row * l[2];
+    }
+    let trace = ata.trace();
+    let chol = ata.cholesky().ok_or(Error::Degenerate(Degeneracy::SingularSystem))?;
+    // A tiny pivot means the points do not span the quadric (e.g. all on one line).
+    let l = chol.l_dirty();
+    let min_pivot = (0..6).map(|i| l[(i, i)] * l[(i, i)]).fold(f32::INFINITY, f32::min);
+    if !(min_pivot > 1.0e-6 * trace) {
+        return Err(Error::Degenerate(Degeneracy::SingularSystem));
+    }
+    let x = chol.solve(&atb);
+    let coeffs = [
+        x[0],
+        x[1] * inv_s,
+        x[2] * inv_s,
+        x[3] * inv_s * inv_s,
+        x[4] * inv_s * inv_s,
+        x[5] * inv_s * inv_s,
+    ];
+    if !coeffs.iter().all(|c| c.is_finite()) {
+        return Err(Error::Degenerate(Degeneracy::SingularSystem));
+    }
+    let surface = QuadricSurface { frame: *frame, coeffs };
+    let metrics = metrics(points, |p| {
+        let l = frame.to_local(p);
+        (l[2], surface.height_mm(l[0], l[1]))
+    });
+    Ok((surface, metrics))
+}
+
+/// RMSE, MAE and R² of `(actual, fitted)` pairs produced by `pair` for every point.
+pub fn metrics<I: Iterator<Item = [f32; 3]> + Clone>(
+    points: I,
+    pair: impl Fn([f32; 3]) -> (f32, f32),
+) -> FitMetrics {
+    let (mut n, mut mean) = (0u32, 0.0f32);
+    let mut shift = None;
+    for p in points.clone() {
+        let (a, _) = pair(p);
+        let s0 = *shift.get_or_insert(a);
+        mean += a - s0;
+        n += 1;
+    }
+    if n == 0 {
+        return FitMetrics::default();
+    }
+    let s0 = shift.unwrap_or(0.0);
+    let mean = s0 + mean / n as f32;
+    let (mut ss_res, mut ss_tot, mut abs_sum) = (0.0f32, 0.0f32, 0.0f32);
+    for p in points {
+        let (a, f) = pair(p);
+        let r = a - f;
+        ss_res += r * r;
+        abs_sum += libm::fabsf(r);
+        ss_tot += (a - mean) * (a - mean);
+    }
+    let nf = n as f32;
+    FitMetrics {
+        rmse_mm: libm::sqrtf(ss_res / nf),
+        mae_mm: abs_sum / nf,
+        r2: if ss_tot > 0.0 { 1.0 - ss_res / ss_tot } else { 0.0 },
+        count: n,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera_frame(origin: [f32; 3]) -> Frame {
+        Frame { origin_mm: origin, x: [1.0, 0.0, 0.0], y: [0.0, 1.0, 0.0], z: [0.0, 0.0, 1.0] }
+    }
+
+    #[test]
+    fn recovers_a_known_quadric_far_from_the_camera() {
+        let c = [400.0, 0.3, -0.2, 0.01, 0.004, -0.02];
+        let f = camera_frame([10.0, -5.0, 0.0]);
+        let truth = QuadricSurface { frame: f, coeffs: c };
+        let pts = (0..400).map(|i| {
+            let (u, v) = ((i % 20) as f32 * 2.0 - 20.0, (i / 20) as f32 * 1.5 - 15.0);
+            f.to_camera([u, v, truth.height_mm(u, v)])
+        });
+        let (s, m) = fit_surface(pts, &f).unwrap();
+        for k in 0..6 {
+            assert!((s.coeffs[k] - c[k]).abs() < 2e-3 * c[k].abs().max(1.0), "c{k}: {:?}", s.coeffs);
+        }
+        assert!(m.rmse_mm < 0.01 && m.mae_mm <= m.rmse_mm && m.r2 > 0.999, "{m:?}");
+    }
+
+    #[test]
+    fn metrics_follow_their_definitions() {
+        // actual 0,0,2,2 around mean 1; fitted all 1 -> residuals -1,-1,1,1.
+        let pts = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 0.0]];
+        let m = metrics(pts.iter().copied(), |p| (p[0], 1.0));
+        assert_eq!((m.rmse_mm, m.mae_mm, m.r2, m.count), (1.0, 1.0, 0.0, 4));
+    }
+
+    #[test]
+    fn a_line_of_points_is_singular() {
+        let f = camera_frame([0.0; 3]);
+        let line = (0..50).map(|i| [i as f32, 0.0, 300.0 + i as f32]);
+        assert_eq!(fit_surface(line, &f).unwrap_err(), Error::Degenerate(Degeneracy::SingularSystem));
+        let few = [[0.0, 0.0, 1.0]; 5];
+        assert_eq!(fit_surface(few.iter().copied(), &f).unwrap_err(), Error::TooFewPoints { needed: 6, got: 5 });
+    }
+
+    #[test]
+    fn normal_of_a_plane_faces_the_camera() {
+        let s = QuadricSurface { frame: camera_frame([0.0, 0.0, 300.0]), coeffs: [0.0; 6] };
+        let n = s.normal_at(0.0, 0.0).unwrap();
+        assert_eq!(n, [0.0, 0.0, -1.0]);
+    }
+}
