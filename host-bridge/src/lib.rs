@@ -1,7 +1,18 @@
 //! # mouthpose (host bridge)
 //!
-//! Thin std layers around `mouthpose-kernel`: file readers and writers (`io`), the synthetic
-//! scene generator (`synth`) and the command implementations used by the `mouthpose` binary.
+//! Thin std layers around `mouthpose-kernel`:
+//! - [`io`]: PLY, PNG and intrinsics readers and writers;
+//! - [`input`]: what a command-line INPUT is (a cloud, a depth frame, a scene directory);
+//! - [`run`]: the kernel in-process, with timing;
+//! - [`report`]: JSON and readable output;
+//! - [`truth`]: ground truth and errors against it;
+//! - [`synth`]: synthetic D405-like mouth scenes;
+//! - [`commands`]: `fit`, `voxel`, `eval` (and `synth` in [`synth`]).
 
+pub mod commands;
+pub mod input;
 pub mod io;
+pub mod report;
+pub mod run;
 pub mod synth;
+pub mod truth;

@@ -183,9 +183,18 @@ mod tests {
     fn wrong_row_shape_is_an_error() {
         let mut k = d405();
         k.width = 4;
-        assert_eq!(deproject_row(&k, 0, &[1, 2, 3], &[1, 1, 1, 1], |_| {}), Err(ConfigError::RowShape));
-        assert_eq!(deproject_row(&k, 480, &[1; 4], &[1; 4], |_| {}), Err(ConfigError::RowShape));
-        assert_eq!(deproject_run(&k, 0, 2, &[1, 2, 3], |_| {}), Err(ConfigError::RowShape));
+        assert_eq!(
+            deproject_row(&k, 0, &[1, 2, 3], &[1, 1, 1, 1], |_| {}),
+            Err(ConfigError::RowShape)
+        );
+        assert_eq!(
+            deproject_row(&k, 480, &[1; 4], &[1; 4], |_| {}),
+            Err(ConfigError::RowShape)
+        );
+        assert_eq!(
+            deproject_run(&k, 0, 2, &[1, 2, 3], |_| {}),
+            Err(ConfigError::RowShape)
+        );
     }
 
     #[test]

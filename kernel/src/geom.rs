@@ -34,7 +34,11 @@ pub fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// Cross product.
 #[inline]
 pub fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 /// Euclidean length.
 #[inline]
@@ -102,13 +106,19 @@ impl Frame {
     pub fn to_camera(&self, l_mm: [f32; 3]) -> [f32; 3] {
         add(
             self.origin_mm,
-            add(add(scale(self.x, l_mm[0]), scale(self.y, l_mm[1])), scale(self.z, l_mm[2])),
+            add(
+                add(scale(self.x, l_mm[0]), scale(self.y, l_mm[1])),
+                scale(self.z, l_mm[2]),
+            ),
         )
     }
     /// Local direction to a camera-frame direction.
     #[inline]
     pub fn dir_to_camera(&self, l: [f32; 3]) -> [f32; 3] {
-        add(add(scale(self.x, l[0]), scale(self.y, l[1])), scale(self.z, l[2]))
+        add(
+            add(scale(self.x, l[0]), scale(self.y, l[1])),
+            scale(self.z, l[2]),
+        )
     }
 }
 
@@ -159,7 +169,11 @@ pub fn moments<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<Moment
             c[j][i] = c[i][j];
         }
     }
-    Ok(Moments { count, mean_mm: mean, cov_mm2: c })
+    Ok(Moments {
+        count,
+        mean_mm: mean,
+        cov_mm2: c,
+    })
 }
 
 /// Eigen-decomposition of a symmetric 3x3 matrix: eigenvalues ascending, eigenvectors as the
@@ -212,7 +226,12 @@ mod tests {
 
     #[test]
     fn moments_far_from_origin_keep_precision() {
-        let pts = [[0.0, 0.0, 400.0], [2.0, 0.0, 400.0], [0.0, 2.0, 400.0], [2.0, 2.0, 400.0]];
+        let pts = [
+            [0.0, 0.0, 400.0],
+            [2.0, 0.0, 400.0],
+            [0.0, 2.0, 400.0],
+            [2.0, 2.0, 400.0],
+        ];
         let m = moments(pts.iter().copied()).unwrap();
         assert!((m.mean_mm[0] - 1.0).abs() < 1e-6 && (m.mean_mm[2] - 400.0).abs() < 1e-6);
         assert!((m.cov_mm2[0][0] - 1.0).abs() < 1e-6 && m.cov_mm2[2][2].abs() < 1e-9);
@@ -227,7 +246,13 @@ mod tests {
 
     #[test]
     fn normal_faces_the_camera() {
-        assert_eq!(towards_camera([0.0, 0.0, 1.0], [0.0, 0.0, 300.0]), [0.0, 0.0, -1.0]);
-        assert_eq!(towards_camera([0.0, 0.0, -1.0], [0.0, 0.0, 300.0]), [0.0, 0.0, -1.0]);
+        assert_eq!(
+            towards_camera([0.0, 0.0, 1.0], [0.0, 0.0, 300.0]),
+            [0.0, 0.0, -1.0]
+        );
+        assert_eq!(
+            towards_camera([0.0, 0.0, -1.0], [0.0, 0.0, 300.0]),
+            [0.0, 0.0, -1.0]
+        );
     }
 }

@@ -2,14 +2,56 @@
 //!
 //! Real-time mouth posture estimation for meal-assisting robots (FP-MODs, Fan et al., Robotica
 //! 2025), `no_std`, without an allocator, in bounded memory and bounded time.
+//!
+//! ## Data flow
+//! ```text
+//! depth rows + mask ─┐
+//!                    ├─> camera (deproject) ─> voxel::VoxelGrid ─> robust | paper ─> pose ─> Estimate
+//! points ────────────┘   (streaming: only the voxel accumulators are stored)
+//! ```
+//! [`pipeline::Estimator`] is the one entry point: feed it points ([`pipeline::Estimator::push_point`])
+//! or masked depth rows ([`pipeline::Estimator::push_depth_row`]), then call
+//! [`pipeline::Estimator::finish`] for an [`Estimate`] or a typed [`Error`].
+//!
+//! ## Modules
+//! - [`camera`]: intrinsics and deprojection (Eq. 1), row by row.
+//! - [`voxel`]: fixed-capacity streaming voxel down-sampling (world or Open3D anchoring).
+//! - [`fit`]: plane (TLS and the paper's regression), quadric surface and metrics, ellipse
+//!   (Halir-Flusser direct fit, the paper's conic fit, geometric refinement), circle (Kasa,
+//!   Hyper, geometric refinement).
+//! - `robust` / `paper`: the two estimation modes (private; chosen by [`estimate::Mode`]).
+//! - [`pose`]: posture frame, Euler ZYX, `T_mp` (Eq. 11), angle and Euler deviations.
+//! - [`state`]: mouth state, given or classified from the geometry.
+//! - [`estimate`]: the result type.
+//!
+//! ## Units
+//! Millimetres and radians everywhere; the camera frame is x right, y down, z forward.
+//!
+//! ## Features
+//! - `std`: `std::error::Error` comes through `core::error::Error`; nothing else changes.
+//! - `defmt`: `defmt::Format` for public types.
+//! - `serde`: `Serialize`/`Deserialize` for configuration, estimates and errors.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
+// `!(x > limit)` is deliberate throughout: unlike `x <= limit` it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Small fixed-size numerics read better with explicit axis indices.
+#![allow(clippy::needless_range_loop)]
 
 pub mod camera;
 pub mod error;
+pub mod estimate;
 pub mod fit;
+pub mod geom;
+mod paper;
+pub mod pipeline;
+pub mod pose;
+mod robust;
+pub mod state;
 pub mod voxel;
 
 pub use error::{ConfigError, Degeneracy, Error, Solver};
-pub mod geom;
+pub use estimate::{Estimate, Mode, Model};
+pub use pipeline::{Config, Estimator};
+pub use state::{MouthState, StatePolicy};

@@ -55,7 +55,11 @@ pub struct Voxel {
 
 impl Voxel {
     /// An unused cell; fill storage with it before handing it to [`VoxelGrid::from_storage`].
-    pub const EMPTY: Voxel = Voxel { key: [0; 3], count: 0, sum_mm: [0.0; 3] };
+    pub const EMPTY: Voxel = Voxel {
+        key: [0; 3],
+        count: 0,
+        sum_mm: [0.0; 3],
+    };
     /// RAM cost of one cell, bytes.
     pub const SIZE_BYTES: usize = core::mem::size_of::<Voxel>();
 
@@ -105,7 +109,12 @@ impl<const N: usize> VoxelGrid<[Voxel; N]> {
     /// An empty grid of `N` cells (`N * 20` bytes) with down-sampling off; `const` so that it
     /// can live in a `static`. Call [`VoxelGrid::reset`] to choose the voxel size.
     pub const fn new() -> Self {
-        const { assert!(N > 0 && N <= u32::MAX as usize, "grid capacity must be 1..=u32::MAX") };
+        const {
+            assert!(
+                N > 0 && N <= u32::MAX as usize,
+                "grid capacity must be 1..=u32::MAX"
+            )
+        };
         VoxelGrid {
             cells: [Voxel::EMPTY; N],
             len: 0,
@@ -113,7 +122,13 @@ impl<const N: usize> VoxelGrid<[Voxel; N]> {
             inv_voxel: 0.0,
             origin_mm: [0.0; 3],
             finalized: false,
-            stats: GridStats { pushed: 0, accepted: 0, non_finite: 0, out_of_range: 0, dropped_full: 0 },
+            stats: GridStats {
+                pushed: 0,
+                accepted: 0,
+                non_finite: 0,
+                out_of_range: 0,
+                dropped_full: 0,
+            },
         }
     }
 }
@@ -158,10 +173,18 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                     return Err(ConfigError::AnchorBound);
                 }
                 let h = voxel_mm * 0.5;
-                [min_bound_mm[0] - h, min_bound_mm[1] - h, min_bound_mm[2] - h]
+                [
+                    min_bound_mm[0] - h,
+                    min_bound_mm[1] - h,
+                    min_bound_mm[2] - h,
+                ]
             }
         };
-        let used = if self.finalized { self.len } else { self.cells.as_ref().len() };
+        let used = if self.finalized {
+            self.len
+        } else {
+            self.cells.as_ref().len()
+        };
         // Before finalize the occupied cells are scattered over the whole table.
         self.cells.as_mut()[..used].fill(Voxel::EMPTY);
         self.len = 0;
@@ -219,7 +242,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
             self.stats.dropped_full += 1;
             return;
         }
-        cells[self.len] = Voxel { key: [0; 3], count: 1, sum_mm: p_mm };
+        cells[self.len] = Voxel {
+            key: [0; 3],
+            count: 1,
+            sum_mm: p_mm,
+        };
         self.len += 1;
         self.stats.accepted += 1;
     }
@@ -244,7 +271,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
         for _ in 0..MAX_PROBES.min(n) {
             let c = &mut cells[slot];
             if c.count == 0 {
-                *c = Voxel { key, count: 1, sum_mm: rel };
+                *c = Voxel {
+                    key,
+                    count: 1,
+                    sum_mm: rel,
+                };
                 self.len += 1;
                 self.stats.accepted += 1;
                 return;
@@ -288,7 +319,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                         let corner = origin[a] + f32::from(c.key[a]) * v;
                         centroid[a] = corner + c.sum_mm[a] * inv;
                     }
-                    cells[w] = Voxel { key: c.key, count: c.count, sum_mm: centroid };
+                    cells[w] = Voxel {
+                        key: c.key,
+                        count: c.count,
+                        sum_mm: centroid,
+                    };
                     w += 1;
                 }
                 cells[w..].fill(Voxel::EMPTY);
@@ -301,7 +336,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
 
     /// The finished cloud's points (centroids, mm); empty before [`VoxelGrid::finalize`].
     pub fn points(&self) -> impl ExactSizeIterator<Item = [f32; 3]> + Clone + '_ {
-        let cells: &[Voxel] = if self.finalized { &self.cells.as_ref()[..self.len] } else { &[] };
+        let cells: &[Voxel] = if self.finalized {
+            &self.cells.as_ref()[..self.len]
+        } else {
+            &[]
+        };
         cells.iter().map(|c| c.sum_mm)
     }
 
@@ -342,7 +381,12 @@ mod tests {
     fn averages_points_per_voxel_in_key_order() {
         let mut g = VoxelGrid::<[Voxel; 16]>::new();
         g.reset(1.0, Anchor::World).unwrap();
-        for p in [[0.2, 0.2, 0.2], [0.4, 0.6, 0.8], [1.5, 0.5, 0.5], [-0.5, 0.0, 0.0]] {
+        for p in [
+            [0.2, 0.2, 0.2],
+            [0.4, 0.6, 0.8],
+            [1.5, 0.5, 0.5],
+            [-0.5, 0.0, 0.0],
+        ] {
             g.push(p);
         }
         let cells = g.finalize();
@@ -351,7 +395,9 @@ mod tests {
         assert_eq!(cells[1].key(), [0, 0, 0]);
         assert_eq!(cells[1].count(), 2);
         let c = cells[1].centroid_mm();
-        assert!((c[0] - 0.3).abs() < 1e-6 && (c[1] - 0.4).abs() < 1e-6 && (c[2] - 0.5).abs() < 1e-6);
+        assert!(
+            (c[0] - 0.3).abs() < 1e-6 && (c[1] - 0.4).abs() < 1e-6 && (c[2] - 0.5).abs() < 1e-6
+        );
         assert_eq!(cells[2].key(), [1, 0, 0]);
     }
 
@@ -359,7 +405,13 @@ mod tests {
     fn open3d_anchor_is_half_a_voxel_below_the_min_bound() {
         let mut g = VoxelGrid::<[Voxel; 8]>::new();
         // min bound 10: anchor 9.5; 10.0 and 10.4 share voxel 0, 10.6 is voxel 1.
-        g.reset(1.0, Anchor::Open3d { min_bound_mm: [10.0; 3] }).unwrap();
+        g.reset(
+            1.0,
+            Anchor::Open3d {
+                min_bound_mm: [10.0; 3],
+            },
+        )
+        .unwrap();
         g.push([10.0; 3]);
         g.push([10.4; 3]);
         g.push([10.6; 3]);
@@ -378,9 +430,18 @@ mod tests {
         }
         assert_eq!(g.len(), 2);
         assert_eq!(g.stats().dropped_full, 3);
-        assert_eq!(g.check_capacity(), Err(Error::CapacityExceeded { capacity: 2, dropped: 3 }));
+        assert_eq!(
+            g.check_capacity(),
+            Err(Error::CapacityExceeded {
+                capacity: 2,
+                dropped: 3
+            })
+        );
         let s = g.stats();
-        assert_eq!(s.pushed, s.accepted + s.non_finite + s.out_of_range + s.dropped_full);
+        assert_eq!(
+            s.pushed,
+            s.accepted + s.non_finite + s.out_of_range + s.dropped_full
+        );
     }
 
     #[test]
@@ -413,7 +474,12 @@ mod tests {
             assert_eq!(g.reset(v, Anchor::World), Err(ConfigError::VoxelSize));
         }
         assert_eq!(
-            g.reset(1.0, Anchor::Open3d { min_bound_mm: [f32::NAN, 0.0, 0.0] }),
+            g.reset(
+                1.0,
+                Anchor::Open3d {
+                    min_bound_mm: [f32::NAN, 0.0, 0.0]
+                }
+            ),
             Err(ConfigError::AnchorBound)
         );
     }

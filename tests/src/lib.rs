@@ -1,1 +1,35 @@
-//! placeholder
+//! # mouthpose-tests
+//!
+//! An independent `f64`, `std` reference implementation of the numerics in `mouthpose-kernel`,
+//! plus the property suites (in `tests/tests/`) that hold the kernel to it.
+//!
+//! The reference is written separately from the kernel on purpose: it uses different
+//! algorithms where that is possible (dense `DMatrix` SVDs instead of streamed moments, a
+//! `HashMap` instead of an open-addressing table, Levenberg-Marquardt with exact foot points
+//! instead of whatever the kernel refines with), so that a shared mistake is unlikely.
+//! Nothing here depends on the kernel crate; only the integration tests do.
+//!
+//! - [`voxel`]: Open3D `voxel_down_sample` semantics, and the world-anchored grid.
+//! - [`camera`]: pinhole deprojection (paper Eq. 1).
+//! - [`plane`]: total-least-squares plane and the paper's `z = a x + b y + c` regression.
+//! - [`quadric`]: least-squares quadric surface with RMSE, MAE and R^2.
+//! - [`circle`], [`ellipse`]: geometric (orthogonal-distance) fits in 2D.
+//! - [`pose`]: Euler ZYX angles and angles between unit vectors.
+//! - [`tolerance`]: every tolerance the suites use, in one table, with the reason for each.
+//! - [`gen`]: proptest strategies for bounded, realistic inputs and for edge cases.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod circle;
+pub mod ellipse;
+pub mod error;
+pub mod gen;
+mod lm;
+pub mod pose;
+pub mod plane;
+pub mod quadric;
+pub mod tolerance;
+pub mod voxel;
+
+pub use error::RefError;

@@ -51,7 +51,10 @@ pub struct PlaneFit {
 pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneFit, Error> {
     let m = geom::moments(points)?;
     if m.count < 3 {
-        return Err(Error::TooFewPoints { needed: 3, got: m.count });
+        return Err(Error::TooFewPoints {
+            needed: 3,
+            got: m.count,
+        });
     }
     let (vals, vecs) = geom::sym_eigen3(m.cov_mm2)?;
     if !(vals[2] > COINCIDENT_MM2) {
@@ -62,7 +65,10 @@ pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneF
     }
     let normal = towards_camera(vecs[0], m.mean_mm);
     Ok(PlaneFit {
-        plane: Plane { point_mm: m.mean_mm, normal },
+        plane: Plane {
+            point_mm: m.mean_mm,
+            normal,
+        },
         rms_mm: libm::sqrtf(vals[0].max(0.0)),
         eigenvalues_mm2: vals,
         axes: vecs,
@@ -77,7 +83,10 @@ pub fn fit_z_regression<I: Iterator<Item = [f32; 3]> + Clone>(
 ) -> Result<(Plane, [f32; 3]), Error> {
     let m = geom::moments(points)?;
     if m.count < 3 {
-        return Err(Error::TooFewPoints { needed: 3, got: m.count });
+        return Err(Error::TooFewPoints {
+            needed: 3,
+            got: m.count,
+        });
     }
     let c = m.cov_mm2;
     let det = c[0][0] * c[1][1] - c[0][1] * c[0][1];
@@ -92,7 +101,10 @@ pub fn fit_z_regression<I: Iterator<Item = [f32; 3]> + Clone>(
     let b = (c[1][2] * c[0][0] - c[0][2] * c[0][1]) / det;
     let cz = m.mean_mm[2] - a * m.mean_mm[0] - b * m.mean_mm[1];
     let n = geom::normalize([a, b, -1.0]).ok_or(Error::NonFiniteInput)?;
-    let plane = Plane { point_mm: m.mean_mm, normal: towards_camera(n, m.mean_mm) };
+    let plane = Plane {
+        point_mm: m.mean_mm,
+        normal: towards_camera(n, m.mean_mm),
+    };
     Ok((plane, [a, b, cz]))
 }
 
@@ -113,7 +125,11 @@ mod tests {
     fn tls_recovers_a_tilted_plane_far_away() {
         let n = normalize([0.4, -0.3, -1.0]).unwrap();
         let fit = fit_tls(tilted(n, [30.0, -20.0, 450.0])).unwrap();
-        assert!(norm(sub(fit.plane.normal, n)) < 1e-4, "{:?}", fit.plane.normal);
+        assert!(
+            norm(sub(fit.plane.normal, n)) < 1e-4,
+            "{:?}",
+            fit.plane.normal
+        );
         assert!(fit.rms_mm < 1e-3);
     }
 
@@ -128,14 +144,29 @@ mod tests {
     #[test]
     fn degenerate_inputs_are_typed_errors() {
         let line = (0..10).map(|i| [i as f32, 2.0 * i as f32, 300.0 + i as f32]);
-        assert_eq!(fit_tls(line).unwrap_err(), Error::Degenerate(Degeneracy::Collinear));
+        assert_eq!(
+            fit_tls(line).unwrap_err(),
+            Error::Degenerate(Degeneracy::Collinear)
+        );
         let same = core::iter::repeat_n([1.0, 2.0, 300.0], 5);
-        assert_eq!(fit_tls(same).unwrap_err(), Error::Degenerate(Degeneracy::Coincident));
+        assert_eq!(
+            fit_tls(same).unwrap_err(),
+            Error::Degenerate(Degeneracy::Coincident)
+        );
         let two = [[0.0; 3], [1.0, 0.0, 0.0]];
-        assert_eq!(fit_tls(two.iter().copied()).unwrap_err(), Error::TooFewPoints { needed: 3, got: 2 });
+        assert_eq!(
+            fit_tls(two.iter().copied()).unwrap_err(),
+            Error::TooFewPoints { needed: 3, got: 2 }
+        );
         let nan = [[0.0; 3], [f32::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        assert_eq!(fit_tls(nan.iter().copied()).unwrap_err(), Error::NonFiniteInput);
+        assert_eq!(
+            fit_tls(nan.iter().copied()).unwrap_err(),
+            Error::NonFiniteInput
+        );
         let empty = core::iter::empty();
-        assert_eq!(fit_tls(empty).unwrap_err(), Error::TooFewPoints { needed: 1, got: 0 });
+        assert_eq!(
+            fit_tls(empty).unwrap_err(),
+            Error::TooFewPoints { needed: 1, got: 0 }
+        );
     }
 }

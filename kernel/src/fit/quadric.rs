@@ -49,7 +49,10 @@ impl QuadricSurface {
     #[inline]
     pub fn gradient(&self, u: f32, v: f32) -> [f32; 2] {
         let c = &self.coeffs;
-        [c[1] + 2.0 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2.0 * c[5] * v]
+        [
+            c[1] + 2.0 * c[3] * u + c[4] * v,
+            c[2] + c[4] * u + 2.0 * c[5] * v,
+        ]
     }
     /// `w` residual of a camera-frame point: actual minus fitted, mm.
     #[inline]
@@ -104,10 +107,14 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         atb += row * l[2];
     }
     let trace = ata.trace();
-    let chol = ata.cholesky().ok_or(Error::Degenerate(Degeneracy::SingularSystem))?;
+    let chol = ata
+        .cholesky()
+        .ok_or(Error::Degenerate(Degeneracy::SingularSystem))?;
     // A tiny pivot means the points do not span the quadric (e.g. all on one line).
     let l = chol.l_dirty();
-    let min_pivot = (0..6).map(|i| l[(i, i)] * l[(i, i)]).fold(f32::INFINITY, f32::min);
+    let min_pivot = (0..6)
+        .map(|i| l[(i, i)] * l[(i, i)])
+        .fold(f32::INFINITY, f32::min);
     if !(min_pivot > 1.0e-6 * trace) {
         return Err(Error::Degenerate(Degeneracy::SingularSystem));
     }
@@ -123,7 +130,10 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     if !coeffs.iter().all(|c| c.is_finite()) {
         return Err(Error::Degenerate(Degeneracy::SingularSystem));
     }
-    let surface = QuadricSurface { frame: *frame, coeffs };
+    let surface = QuadricSurface {
+        frame: *frame,
+        coeffs,
+    };
     let metrics = metrics(points, |p| {
         let l = frame.to_local(p);
         (l[2], surface.height_mm(l[0], l[1]))
@@ -161,7 +171,11 @@ pub fn metrics<I: Iterator<Item = [f32; 3]> + Clone>(
     FitMetrics {
         rmse_mm: libm::sqrtf(ss_res / nf),
         mae_mm: abs_sum / nf,
-        r2: if ss_tot > 0.0 { 1.0 - ss_res / ss_tot } else { 0.0 },
+        r2: if ss_tot > 0.0 {
+            1.0 - ss_res / ss_tot
+        } else {
+            0.0
+        },
         count: n,
     }
 }
@@ -171,29 +185,49 @@ mod tests {
     use super::*;
 
     fn camera_frame(origin: [f32; 3]) -> Frame {
-        Frame { origin_mm: origin, x: [1.0, 0.0, 0.0], y: [0.0, 1.0, 0.0], z: [0.0, 0.0, 1.0] }
+        Frame {
+            origin_mm: origin,
+            x: [1.0, 0.0, 0.0],
+            y: [0.0, 1.0, 0.0],
+            z: [0.0, 0.0, 1.0],
+        }
     }
 
     #[test]
     fn recovers_a_known_quadric_far_from_the_camera() {
         let c = [400.0, 0.3, -0.2, 0.01, 0.004, -0.02];
         let f = camera_frame([10.0, -5.0, 0.0]);
-        let truth = QuadricSurface { frame: f, coeffs: c };
+        let truth = QuadricSurface {
+            frame: f,
+            coeffs: c,
+        };
         let pts = (0..400).map(|i| {
             let (u, v) = ((i % 20) as f32 * 2.0 - 20.0, (i / 20) as f32 * 1.5 - 15.0);
             f.to_camera([u, v, truth.height_mm(u, v)])
         });
         let (s, m) = fit_surface(pts, &f).unwrap();
         for k in 0..6 {
-            assert!((s.coeffs[k] - c[k]).abs() < 2e-3 * c[k].abs().max(1.0), "c{k}: {:?}", s.coeffs);
+            assert!(
+                (s.coeffs[k] - c[k]).abs() < 2e-3 * c[k].abs().max(1.0),
+                "c{k}: {:?}",
+                s.coeffs
+            );
         }
-        assert!(m.rmse_mm < 0.01 && m.mae_mm <= m.rmse_mm && m.r2 > 0.999, "{m:?}");
+        assert!(
+            m.rmse_mm < 0.01 && m.mae_mm <= m.rmse_mm && m.r2 > 0.999,
+            "{m:?}"
+        );
     }
 
     #[test]
     fn metrics_follow_their_definitions() {
         // actual 0,0,2,2 around mean 1; fitted all 1 -> residuals -1,-1,1,1.
-        let pts = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 0.0]];
+        let pts = [
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+        ];
         let m = metrics(pts.iter().copied(), |p| (p[0], 1.0));
         assert_eq!((m.rmse_mm, m.mae_mm, m.r2, m.count), (1.0, 1.0, 0.0, 4));
     }
@@ -202,14 +236,23 @@ mod tests {
     fn a_line_of_points_is_singular() {
         let f = camera_frame([0.0; 3]);
         let line = (0..50).map(|i| [i as f32, 0.0, 300.0 + i as f32]);
-        assert_eq!(fit_surface(line, &f).unwrap_err(), Error::Degenerate(Degeneracy::SingularSystem));
+        assert_eq!(
+            fit_surface(line, &f).unwrap_err(),
+            Error::Degenerate(Degeneracy::SingularSystem)
+        );
         let few = [[0.0, 0.0, 1.0]; 5];
-        assert_eq!(fit_surface(few.iter().copied(), &f).unwrap_err(), Error::TooFewPoints { needed: 6, got: 5 });
+        assert_eq!(
+            fit_surface(few.iter().copied(), &f).unwrap_err(),
+            Error::TooFewPoints { needed: 6, got: 5 }
+        );
     }
 
     #[test]
     fn normal_of_a_plane_faces_the_camera() {
-        let s = QuadricSurface { frame: camera_frame([0.0, 0.0, 300.0]), coeffs: [0.0; 6] };
+        let s = QuadricSurface {
+            frame: camera_frame([0.0, 0.0, 300.0]),
+            coeffs: [0.0; 6],
+        };
         let n = s.normal_at(0.0, 0.0).unwrap();
         assert_eq!(n, [0.0, 0.0, -1.0]);
     }

@@ -1,0 +1,90 @@
+//! Runs the kernel in-process on one input: the same streaming pipeline the device runs.
+
+use std::time::Instant;
+
+use mouthpose_kernel::pipeline::{Config, Estimator};
+use mouthpose_kernel::voxel::{Anchor, Voxel};
+use mouthpose_kernel::{Error, Estimate};
+
+use crate::input::Input;
+
+/// Kernel time for one input, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Timing {
+    /// Deprojection + voxel accumulation.
+    pub voxel_us: f64,
+    /// Everything after the grid is filled (gating, fits, pose).
+    pub fit_us: f64,
+    /// `voxel_us + fit_us`.
+    pub total: f64,
+}
+
+/// Voxel storage for an input: room for every point twice over, so that the open-addressing
+/// table stays sparse, or exactly `capacity` cells when the caller wants a device's limit.
+pub fn storage_for(input: &Input, capacity: Option<usize>) -> Vec<Voxel> {
+    let n = capacity.unwrap_or_else(|| (2 * input.max_points()).max(1024));
+    vec![Voxel::EMPTY; n.max(1)]
+}
+
+/// The per-axis minimum of the finite points (Open3D's `GetMinBound`), mm.
+pub fn min_bound(points: &[[f32; 3]]) -> [f32; 3] {
+    let mut m = [f32::INFINITY; 3];
+    for p in points.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
+        for a in 0..3 {
+            m[a] = m[a].min(p[a]);
+        }
+    }
+    if m.iter().all(|v| v.is_finite()) {
+        m
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Feeds `input` through `estimator` (which must have been `begin`-ed).
+pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), Error> {
+    match input {
+        Input::Cloud(points) => {
+            for p in points {
+                estimator.push_point(*p);
+            }
+        }
+        Input::Depth { depth, mask, intrinsics } => {
+            let w = depth.width as usize;
+            for v in 0..depth.height as usize {
+                let row = v as u16;
+                estimator.push_depth_row(
+                    intrinsics,
+                    row,
+                    &depth.data[v * w..(v + 1) * w],
+                    &mask.data[v * w..(v + 1) * w],
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Resolves the anchor: Open3D anchoring needs the cloud's min bound.
+pub fn resolve_anchor(config: &Config, input: &Input) -> Config {
+    match (config.anchor, input) {
+        (Anchor::Open3d { .. }, Input::Cloud(points)) => {
+            Config { anchor: Anchor::Open3d { min_bound_mm: min_bound(points) }, ..*config }
+        }
+        _ => *config,
+    }
+}
+
+/// Runs the whole pipeline on one loaded input.
+pub fn estimate(input: &Input, config: &Config, capacity: Option<usize>) -> (Result<Estimate, Error>, Timing) {
+    let config = resolve_anchor(config, input);
+    let mut est = Estimator::from_storage(storage_for(input, capacity));
+    let t0 = Instant::now();
+    let fed = est.begin(&config).and_then(|_| feed(&mut est, input));
+    let t1 = Instant::now();
+    let result = fed.and_then(|_| est.finish());
+    let t2 = Instant::now();
+    let voxel_us = (t1 - t0).as_secs_f64() * 1e6;
+    let fit_us = (t2 - t1).as_secs_f64() * 1e6;
+    (result, Timing { voxel_us, fit_us, total: voxel_us + fit_us })
+}

@@ -1,0 +1,74 @@
+//! Ground truth of a scene (`truth.json`, format `mouthpose-truth/1`, see docs/GROUND_TRUTH.md)
+//! and the errors of an estimate against it.
+
+use std::path::Path;
+
+use anyhow::Context;
+use mouthpose_kernel::pose::{angle_between_rad, euler_deviation_rad};
+use mouthpose_kernel::{Estimate, MouthState};
+use serde::Deserialize;
+
+/// The fields of `truth.json` the evaluation needs; others are ignored.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+pub struct Truth {
+    /// `closed`, `half_open` or `open`.
+    pub state: MouthState,
+    /// Mouth centre, camera frame, mm.
+    pub centre_mm: [f32; 3],
+    /// Outward unit normal (towards the camera).
+    pub normal: [f32; 3],
+    /// Head yaw, pitch, roll, degrees.
+    #[serde(default)]
+    pub head_ypr_deg: [f32; 3],
+    /// Mouth shape name.
+    #[serde(default)]
+    pub shape: String,
+    /// Perturbations applied (`poor_seg:dilate`, `spoon`, ...); empty for a clean scene.
+    #[serde(default)]
+    pub perturbations: Vec<String>,
+}
+
+impl Truth {
+    /// Reads `truth.json`.
+    pub fn read(path: &Path) -> anyhow::Result<Truth> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not a mouthpose-truth/1 file", path.display()))
+    }
+    /// Angle between the truth normal and the camera's line of sight to the centre, degrees.
+    pub fn tilt_deg(&self) -> f32 {
+        let view = [-self.centre_mm[0], -self.centre_mm[1], -self.centre_mm[2]];
+        angle_between_rad(self.normal, view).to_degrees()
+    }
+    /// `clean`, `poor_seg` or `spoon` (the first perturbation's family).
+    pub fn condition(&self) -> &str {
+        match self.perturbations.first() {
+            None => "clean",
+            Some(p) => p.split(':').next().unwrap_or(p),
+        }
+    }
+}
+
+/// How far an estimate is from the truth.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Errors {
+    /// Angle between estimated and true normals, degrees.
+    pub angle_deg: f32,
+    /// The paper's Euler ZYX deviation (Eqs. 17-18), degrees.
+    pub euler_dev_deg: f32,
+    /// Distance between estimated and true centres, mm.
+    pub centre_mm: f32,
+    /// Whether the state matches.
+    pub state_ok: bool,
+}
+
+/// Errors of `estimate` against `truth`.
+pub fn errors(estimate: &Estimate, truth: &Truth) -> Errors {
+    let c = estimate.pose.centre_mm;
+    let d = [c[0] - truth.centre_mm[0], c[1] - truth.centre_mm[1], c[2] - truth.centre_mm[2]];
+    Errors {
+        angle_deg: angle_between_rad(estimate.pose.normal, truth.normal).to_degrees(),
+        euler_dev_deg: euler_deviation_rad(estimate.pose.normal, truth.normal).to_degrees(),
+        centre_mm: (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
+        state_ok: estimate.state == truth.state,
+    }
+}

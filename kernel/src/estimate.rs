@@ -1,0 +1,180 @@
+//! [`Estimate`]: the single result type. The CLI prints it, the wire carries it, the tests
+//! compare it. Failures are a typed [`crate::Error`], never a special value in here.
+
+use crate::fit::quadric::{FitMetrics, QuadricSurface};
+use crate::geom::Frame;
+use crate::pose::Pose;
+use crate::state::{MouthState, StateEvidence, StateSource};
+
+/// Which algorithm produced an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum Mode {
+    /// Lip/cavity separation, inner-contour tracing, direct ellipse / Hyper circle fits with
+    /// geometric refinement, occlusion-aware; a posture for every state.
+    #[default]
+    Robust,
+    /// The published algorithm as written (Eqs. 2-10, Algorithms S1-S3), for comparison.
+    Paper,
+}
+
+impl Mode {
+    /// `robust` or `paper`.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Mode::Robust => "robust",
+            Mode::Paper => "paper",
+        }
+    }
+}
+
+/// A spatial ellipse or circle: `frame.origin_mm` is its centre, `frame.x` its major axis,
+/// `frame.z` its plane's outward normal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct SpatialConic {
+    /// Centre and axes.
+    pub frame: Frame,
+    /// Semi-axis along `frame.x`, mm (the radius for a circle).
+    pub semi_major_mm: f32,
+    /// Semi-axis along `frame.y`, mm (the radius for a circle).
+    pub semi_minor_mm: f32,
+}
+
+impl SpatialConic {
+    /// The point at parameter `t_rad`, camera frame, mm.
+    pub fn point_at(&self, t_rad: f32) -> [f32; 3] {
+        self.frame.to_camera([
+            self.semi_major_mm * libm::cosf(t_rad),
+            self.semi_minor_mm * libm::sinf(t_rad),
+            0.0,
+        ])
+    }
+}
+
+/// The fitted geometric model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum Model {
+    /// Quadric surface (closed mouth).
+    Quadric(QuadricSurface),
+    /// Spatial ellipse (half-open mouth).
+    Ellipse(SpatialConic),
+    /// Spatial circle (open mouth); both semi-axes equal the radius.
+    Circle(SpatialConic),
+}
+
+/// How many points each stage saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct PointCounts {
+    /// Points (or masked pixels) offered.
+    pub input: u32,
+    /// Of those, with a measurement and finite coordinates.
+    pub valid: u32,
+    /// After voxel down-sampling (cells in the grid).
+    pub voxels: u32,
+    /// Voxels on the lip surface (after background, cavity and occluder rejection).
+    pub surface: u32,
+    /// Points the final model was fitted to (contour samples, or surface points when closed).
+    pub inliers: u32,
+}
+
+/// Bit flags that lower the trust in an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct QualityFlags(pub u16);
+
+impl QualityFlags {
+    /// Less than 60 % of the contour could be traced (occlusion, poor segmentation).
+    pub const PARTIAL_CONTOUR: u16 = 1 << 0;
+    /// Points in front of the lips (a spoon or another occluder) were rejected.
+    pub const OCCLUDER: u16 = 1 << 1;
+    /// The lip points lie mostly on one side of the mouth centre.
+    pub const ONE_SIDED: u16 = 1 << 2;
+    /// Few surface points for a trustworthy fit.
+    pub const FEW_POINTS: u16 = 1 << 3;
+    /// Large fit residual.
+    pub const HIGH_RESIDUAL: u16 = 1 << 4;
+    /// Many points far behind the face (background leaking into the mask) were rejected.
+    pub const BACKGROUND: u16 = 1 << 5;
+    /// The given state disagrees with the geometry.
+    pub const STATE_MISMATCH: u16 = 1 << 6;
+
+    /// Is `flag` set?
+    pub const fn has(self, flag: u16) -> bool {
+        self.0 & flag != 0
+    }
+    /// Names of the set flags, for printing.
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        const NAMES: [(u16, &str); 7] = [
+            (QualityFlags::PARTIAL_CONTOUR, "partial_contour"),
+            (QualityFlags::OCCLUDER, "occluder"),
+            (QualityFlags::ONE_SIDED, "one_sided"),
+            (QualityFlags::FEW_POINTS, "few_points"),
+            (QualityFlags::HIGH_RESIDUAL, "high_residual"),
+            (QualityFlags::BACKGROUND, "background"),
+            (QualityFlags::STATE_MISMATCH, "state_mismatch"),
+        ];
+        NAMES
+            .into_iter()
+            .filter(move |(f, _)| self.has(*f))
+            .map(|(_, n)| n)
+    }
+}
+
+/// How far to trust an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Quality {
+    /// 0 (do not use) ..= 1 (clean, complete, well fitted). Below [`Quality::LOW`] the robot
+    /// should not rely on the posture.
+    pub score: f32,
+    /// Fraction of the contour's angular bins traced (1 for a closed mouth's full lip line).
+    pub arc_coverage: f32,
+    /// What lowered the score.
+    pub flags: QualityFlags,
+}
+
+impl Quality {
+    /// Scores below this are low quality.
+    pub const LOW: f32 = 0.5;
+    /// True when the score is below [`Quality::LOW`].
+    pub fn is_low(&self) -> bool {
+        self.score < Self::LOW
+    }
+}
+
+/// One frame's mouth posture estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Estimate {
+    /// State used to choose the model.
+    pub state: MouthState,
+    /// Whether `state` was given or classified.
+    pub state_source: StateSource,
+    /// The geometry behind the classification (also filled when the state was given).
+    pub evidence: StateEvidence,
+    /// Algorithm used.
+    pub mode: Mode,
+    /// Centre, outward normal and frame.
+    pub pose: Pose,
+    /// The fitted model.
+    pub model: Model,
+    /// Fit metrics: the quadric's for a closed mouth, the contour's (orthogonal residuals
+    /// against the fitted ellipse/circle, and R² of the contour plane) otherwise.
+    pub fit: FitMetrics,
+    /// Point counts per stage.
+    pub points: PointCounts,
+    /// Trust in the estimate.
+    pub quality: Quality,
+}

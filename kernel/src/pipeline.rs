@@ -1,0 +1,193 @@
+//! The streaming pipeline every entry point uses: points or masked depth rows go straight into
+//! the voxel grid; [`Estimator::finish`] fits the model chosen by the state and returns the
+//! [`Estimate`] or a typed [`Error`].
+//!
+//! ```
+//! use mouthpose_kernel::pipeline::{Config, Estimator};
+//! use mouthpose_kernel::voxel::Voxel;
+//!
+//! let mut est = Estimator::from_storage([Voxel::EMPTY; 512]);
+//! est.begin(&Config::default()).unwrap();
+//! est.push_point([0.0, 0.0, 300.0]);
+//! // Far too few points for any model: a typed error, not a panic.
+//! assert!(est.finish().is_err());
+//! ```
+
+use crate::camera::{self, Intrinsics};
+use crate::error::{ConfigError, Error};
+use crate::estimate::{Estimate, Mode, PointCounts};
+use crate::state::StatePolicy;
+use crate::voxel::{Anchor, Voxel, VoxelGrid};
+use crate::{paper, robust};
+
+/// What to do with a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Config {
+    /// Voxel edge, mm; 0 = no down-sampling (the paper used 1, 2 and 3).
+    pub voxel_mm: f32,
+    /// Voxel grid anchoring.
+    pub anchor: Anchor,
+    /// Algorithm.
+    pub mode: Mode,
+    /// Given or classified state.
+    pub state: StatePolicy,
+}
+
+impl Default for Config {
+    /// 1 mm world-anchored voxels, robust mode, automatic state.
+    fn default() -> Self {
+        Config {
+            voxel_mm: 1.0,
+            anchor: Anchor::World,
+            mode: Mode::Robust,
+            state: StatePolicy::Auto,
+        }
+    }
+}
+
+/// The streaming estimator over voxel storage `S` (`[Voxel; N]` on a device: `N * 20` bytes).
+#[derive(Debug, Clone)]
+pub struct Estimator<S> {
+    grid: VoxelGrid<S>,
+    config: Config,
+    input: u32,
+    invalid_depth: u32,
+}
+
+impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
+    /// Wraps caller-provided voxel storage. Call [`Estimator::begin`] before each frame.
+    pub fn from_storage(storage: S) -> Self {
+        Estimator {
+            grid: VoxelGrid::from_storage(storage),
+            config: Config::default(),
+            input: 0,
+            invalid_depth: 0,
+        }
+    }
+
+    /// Starts a frame with `config`; everything from the previous frame is discarded.
+    pub fn begin(&mut self, config: &Config) -> Result<(), Error> {
+        self.grid
+            .reset(config.voxel_mm, config.anchor)
+            .map_err(Error::InvalidConfig)?;
+        self.config = *config;
+        self.input = 0;
+        self.invalid_depth = 0;
+        Ok(())
+    }
+
+    /// The configuration of the current frame.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The voxel grid (for the `voxel` command and for inspection).
+    pub fn grid(&self) -> &VoxelGrid<S> {
+        &self.grid
+    }
+
+    /// Adds one camera-frame point, mm. Non-finite points are counted, not stored.
+    pub fn push_point(&mut self, p_mm: [f32; 3]) {
+        self.input = self.input.saturating_add(1);
+        self.grid.push(p_mm);
+    }
+
+    /// Adds one image row of depth counts and mask bytes (nonzero = mouth). Masked pixels with
+    /// zero depth are counted as input but not valid.
+    pub fn push_depth_row(
+        &mut self,
+        intrinsics: &Intrinsics,
+        row: u16,
+        depth: &[u16],
+        mask: &[u8],
+    ) -> Result<(), Error> {
+        intrinsics.validate().map_err(Error::InvalidConfig)?;
+        let grid = &mut self.grid;
+        let (masked, valid) = camera::deproject_row(intrinsics, row, depth, mask, |p| grid.push(p))
+            .map_err(Error::InvalidConfig)?;
+        self.input = self.input.saturating_add(masked);
+        self.invalid_depth = self.invalid_depth.saturating_add(masked - valid);
+        Ok(())
+    }
+
+    /// Adds a run of masked pixels `u_start..u_start + depth.len()` on `row`.
+    pub fn push_depth_run(
+        &mut self,
+        intrinsics: &Intrinsics,
+        row: u16,
+        u_start: u16,
+        depth: &[u16],
+    ) -> Result<(), Error> {
+        intrinsics.validate().map_err(Error::InvalidConfig)?;
+        let grid = &mut self.grid;
+        let valid = camera::deproject_run(intrinsics, row, u_start, depth, |p| grid.push(p))
+            .map_err(Error::InvalidConfig)?;
+        let n = depth.len() as u32;
+        self.input = self.input.saturating_add(n);
+        self.invalid_depth = self.invalid_depth.saturating_add(n - valid);
+        Ok(())
+    }
+
+    /// Finishes the frame: down-sampled cloud -> model -> posture.
+    ///
+    /// A grid overflow is an error ([`Error::CapacityExceeded`] with the dropped count): a
+    /// posture from a truncated cloud could be silently wrong.
+    pub fn finish(&mut self) -> Result<Estimate, Error> {
+        self.grid.check_capacity()?;
+        let stats = self.grid.stats();
+        let counts = PointCounts {
+            input: self.input,
+            valid: stats.accepted,
+            voxels: 0,
+            surface: 0,
+            inliers: 0,
+        };
+        let cells = self.grid.finalize();
+        let counts = PointCounts {
+            voxels: cells.len() as u32,
+            ..counts
+        };
+        match self.config.mode {
+            Mode::Robust => robust::estimate(cells, self.config.state, counts),
+            Mode::Paper => paper::estimate(cells, self.config.state, counts),
+        }
+    }
+}
+
+impl<const N: usize> Estimator<[Voxel; N]> {
+    /// An estimator with an inline grid of `N` cells (`N * 20` bytes); `const` for statics.
+    pub const fn new() -> Self {
+        Estimator {
+            grid: VoxelGrid::new(),
+            config: DEFAULT_CONFIG,
+            input: 0,
+            invalid_depth: 0,
+        }
+    }
+}
+
+impl<const N: usize> Default for Estimator<[Voxel; N]> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+const DEFAULT_CONFIG: Config = Config {
+    voxel_mm: 1.0,
+    anchor: Anchor::World,
+    mode: Mode::Robust,
+    state: StatePolicy::Auto,
+};
+
+/// Validates a configuration without touching any grid.
+pub fn validate_config(config: &Config) -> Result<(), ConfigError> {
+    crate::voxel::validate_voxel_mm(config.voxel_mm)?;
+    if let Anchor::Open3d { min_bound_mm } = config.anchor {
+        if !min_bound_mm.iter().all(|v| v.is_finite()) {
+            return Err(ConfigError::AnchorBound);
+        }
+    }
+    Ok(())
+}

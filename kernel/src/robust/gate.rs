@@ -1,0 +1,218 @@
+//! Stage 1 of the robust mode: find the lip/face surface among everything a mouth mask holds.
+//!
+//! 1. [`depth_gate`]: a coarse depth histogram splits the cloud into clusters separated by
+//!    wide empty gaps; background leaking into the mask (0.5-1 m behind) is a separate cluster.
+//!    The nearest cluster holding a fair share of the points is the face.
+//! 2. [`ransac_plane`]: a deterministic, bounded RANSAC plane through the gated points finds
+//!    the lip ring (the cavity behind it is bowl-shaped and the spoon in front is small, so
+//!    neither collects as many points within the band), refined by total least squares.
+
+use crate::error::{Degeneracy, Error};
+use crate::fit::plane::{self, Plane, PlaneFit};
+use crate::geom::{cross, dot, normalize, sub, towards_camera};
+use crate::voxel::Voxel;
+
+/// Depth histogram bin, mm.
+const BIN_MM: f32 = 8.0;
+/// Histogram bins (covers 2,048 mm beyond the nearest point; farther points share the last).
+const BINS: usize = 256;
+/// Consecutive empty bins that separate two clusters (48 mm: wider than a face's depth gaps,
+/// narrower than the face-to-background distance).
+const GAP_BINS: usize = 6;
+/// A cluster holding at least this fraction of all points can be the face.
+const FACE_MIN_FRACTION: f32 = 0.15;
+
+/// The depth interval kept as the face, mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct DepthGate {
+    pub z_min_mm: f32,
+    pub z_max_mm: f32,
+    /// Points outside the gate.
+    pub rejected: u32,
+}
+
+impl DepthGate {
+    #[inline]
+    pub fn contains(&self, p: [f32; 3]) -> bool {
+        p[2] >= self.z_min_mm && p[2] <= self.z_max_mm
+    }
+}
+
+/// Finds the face's depth interval. O(points + BINS), 512 bytes of stack.
+pub(crate) fn depth_gate(cells: &[Voxel]) -> Result<DepthGate, Error> {
+    let n = cells.len() as u32;
+    if n == 0 {
+        return Err(Error::TooFewPoints { needed: 1, got: 0 });
+    }
+    let z_near = cells
+        .iter()
+        .map(|c| c.centroid_mm()[2])
+        .fold(f32::INFINITY, f32::min);
+    let bin_of = |z: f32| -> usize {
+        let b = (z - z_near) / BIN_MM;
+        if b >= (BINS - 1) as f32 {
+            BINS - 1
+        } else {
+            b as usize
+        }
+    };
+    let mut hist = [0u16; BINS];
+    for c in cells {
+        let b = bin_of(c.centroid_mm()[2]);
+        hist[b] = hist[b].saturating_add(1);
+    }
+    // Sparse bins (flying pixels bridging face and background) count as empty.
+    let empty_max = (n / 200).max(1);
+    let occupied = |b: usize| u32::from(hist[b]) > empty_max;
+    let mut best: Option<(usize, usize, u32)> = None; // (first, last, count)
+    let mut largest: Option<(usize, usize, u32)> = None;
+    let mut b = 0;
+    while b < BINS {
+        if !occupied(b) {
+            b += 1;
+            continue;
+        }
+        let first = b;
+        let mut last = b;
+        let mut gap = 0;
+        let mut count = 0u32;
+        let mut k = b;
+        while k < BINS && gap < GAP_BINS {
+            if occupied(k) {
+                last = k;
+                gap = 0;
+            } else {
+                gap += 1;
+            }
+            k += 1;
+        }
+        for h in &hist[first..=last] {
+            count += u32::from(*h);
+        }
+        if best.is_none() && count as f32 >= FACE_MIN_FRACTION * n as f32 {
+            best = Some((first, last, count));
+        }
+        if largest.is_none_or(|l| count > l.2) {
+            largest = Some((first, last, count));
+        }
+        b = last + 1;
+    }
+    let (first, last, count) = best
+        .or(largest)
+        .ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    // Take in the sparse bins right at the cluster's edges (one bin either side).
+    let z_min_mm = z_near + first.saturating_sub(1) as f32 * BIN_MM;
+    let z_max_mm = if last + 1 >= BINS - 1 {
+        f32::INFINITY
+    } else {
+        z_near + (last + 2) as f32 * BIN_MM
+    };
+    let kept = cells.iter().filter(|c| {
+        let z = c.centroid_mm()[2];
+        z >= z_min_mm && z <= z_max_mm
+    });
+    let kept = kept.count() as u32;
+    debug_assert!(kept >= count.min(kept));
+    Ok(DepthGate {
+        z_min_mm,
+        z_max_mm,
+        rejected: n - kept,
+    })
+}
+
+/// RANSAC hypotheses tried.
+const RANSAC_ITERATIONS: u32 = 96;
+/// Points scored per hypothesis at most (a fixed stride through the cloud).
+const RANSAC_SCORED: usize = 384;
+/// Inlier band of the RANSAC plane, mm (covers face curvature and lip protrusion).
+pub(crate) const PLANE_BAND_MM: f32 = 4.5;
+/// Hypotheses whose normal is more than ~76° from the line of sight are rejected (cos).
+const MAX_OBLIQUE_COS: f32 = 0.25;
+
+/// A tiny deterministic PRNG (xorshift32): same cloud, same hypotheses, same result.
+struct XorShift(u32);
+impl XorShift {
+    fn next(&mut self) -> u32 {
+        let mut x = self.0;
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        self.0 = x;
+        x
+    }
+    fn below(&mut self, n: usize) -> usize {
+        ((self.next() as u64 * n as u64) >> 32) as usize
+    }
+}
+
+/// Bounded RANSAC + TLS refinement of the lip-ring plane among the gated points.
+pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit, Error> {
+    let n = cells.len();
+    let gated = || {
+        cells
+            .iter()
+            .map(|c| c.centroid_mm())
+            .filter(|p| gate.contains(*p))
+    };
+    let n_gated = gated().count();
+    if n_gated < 12 {
+        return Err(Error::TooFewPoints {
+            needed: 12,
+            got: n_gated as u32,
+        });
+    }
+    let stride = (n / RANSAC_SCORED).max(1);
+    let mut rng = XorShift(0x9E37_79B9 ^ n as u32);
+    let mut best: Option<(u32, Plane)> = None;
+    let pick = |rng: &mut XorShift| -> Option<[f32; 3]> {
+        for _ in 0..16 {
+            let p = cells[rng.below(n)].centroid_mm();
+            if gate.contains(p) {
+                return Some(p);
+            }
+        }
+        None
+    };
+    for _ in 0..RANSAC_ITERATIONS {
+        let (Some(a), Some(b), Some(c)) = (pick(&mut rng), pick(&mut rng), pick(&mut rng)) else {
+            continue;
+        };
+        let Some(nrm) = normalize(cross(sub(b, a), sub(c, a))) else {
+            continue;
+        };
+        let centroid = [
+            (a[0] + b[0] + c[0]) / 3.0,
+            (a[1] + b[1] + c[1]) / 3.0,
+            (a[2] + b[2] + c[2]) / 3.0,
+        ];
+        let nrm = towards_camera(nrm, centroid);
+        let Some(view) = normalize(centroid) else {
+            continue;
+        };
+        if -dot(nrm, view) < MAX_OBLIQUE_COS {
+            continue;
+        }
+        let hyp = Plane {
+            point_mm: a,
+            normal: nrm,
+        };
+        let score = cells
+            .iter()
+            .step_by(stride)
+            .map(|c| c.centroid_mm())
+            .filter(|p| gate.contains(*p) && hyp.signed_distance_mm(*p).abs() < PLANE_BAND_MM)
+            .count() as u32;
+        if best.is_none_or(|(s, _)| score > s) {
+            best = Some((score, hyp));
+        }
+    }
+    let (_, mut plane) = best.ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    let mut fit = None;
+    for band in [PLANE_BAND_MM + 1.0, PLANE_BAND_MM, PLANE_BAND_MM] {
+        let p = plane;
+        let f = plane::fit_tls(gated().filter(move |q| p.signed_distance_mm(*q).abs() < band))?;
+        plane = f.plane;
+        fit = Some(f);
+    }
+    fit.ok_or(Error::Degenerate(Degeneracy::NoSurface))
+}

@@ -1,0 +1,599 @@
+//! The `robust` mode: what a careful engineer ships on top of FP-MODs.
+//!
+//! 1. **Face gate** ([`gate`]): background that leaked into the mask is cut by depth clusters;
+//!    a bounded RANSAC plane finds the lip ring.
+//! 2. **Lip surface**: a quadric height field over the ring's plane, refitted on the points in
+//!    an asymmetric band around it. Points well behind it are the oral cavity (and the inner
+//!    wall of the lips), points in front are an occluder (spoon) or flying pixels.
+//! 3. **Open / half-open** ([`contour`]): the inner lip contour is traced sector by sector,
+//!    fitted with a direct (Halir-Flusser) ellipse or a Hyper circle, refined geometrically,
+//!    trimmed, traced again in the ellipse's own coordinates and refitted. The posture plane is
+//!    fitted to the 3D contour with a symmetric bowl term (the corners of the inner contour lie
+//!    deeper than its top and bottom), so a missing arc does not tilt it.
+//! 4. **Closed** ([`closed`]): the lip line is the groove on the lip surface; the centre is
+//!    its middle between the corners, the normal the lip surface's normal there.
+//!
+//! Every stage is bounded: fixed bin counts, fixed iteration caps, a few passes over the cloud.
+
+pub(crate) mod closed;
+pub(crate) mod contour;
+pub(crate) mod gate;
+
+use nalgebra::{Matrix4, Vector4};
+
+use crate::error::{Degeneracy, Error};
+use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};
+use crate::fit::circle::{self, Circle2};
+use crate::fit::ellipse::{self, Ellipse2};
+use crate::fit::quadric::{self, FitMetrics, QuadricSurface};
+use crate::geom::{dot, normalize, towards_camera, Frame};
+use crate::pose::Pose;
+use crate::state::{self, MouthState, StateEvidence, StatePolicy, StateSource};
+use crate::voxel::Voxel;
+use contour::{Contour, Normaliser, BEHIND_MM, BINS, FRONT_MM};
+use gate::DepthGate;
+
+/// Points this far behind the lip surface are oral cavity, mm.
+const CAVITY_MM: f32 = BEHIND_MM + 0.5;
+/// Iteration cap of the geometric ellipse/circle refinements.
+const REFINE_MAX_ITER: u32 = 25;
+/// Contour points farther than this from the fitted curve are trimmed (or 3 RMS), mm.
+const TRIM_MIN_MM: f32 = 1.5;
+/// A contour needs at least this many traced sectors.
+const MIN_CONTOUR: usize = 10;
+
+/// What stage 1 and 2 found out about a cloud.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Analysis {
+    pub gate: DepthGate,
+    pub frame: Frame,
+    pub surface: QuadricSurface,
+    pub surface_metrics: FitMetrics,
+    pub gated: u32,
+    pub surface_points: u32,
+    pub front_points: u32,
+    pub cavity_points: u32,
+    pub surface_centroid: [f32; 2],
+    pub cavity_centroid: [f32; 2],
+}
+
+impl Analysis {
+    fn residual(&self, p: [f32; 3]) -> Option<f32> {
+        if !self.gate.contains(p) {
+            return None;
+        }
+        Some(self.surface.residual_mm(p))
+    }
+    fn is_surface(&self, p: [f32; 3]) -> bool {
+        self.residual(p)
+            .is_some_and(|r| (-BEHIND_MM..=FRONT_MM).contains(&r))
+    }
+    fn cavity_fraction(&self) -> f32 {
+        self.cavity_points as f32 / self.gated.max(1) as f32
+    }
+}
+
+/// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes.
+pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
+    let gate = gate::depth_gate(cells)?;
+    let ring = gate::ransac_plane(cells, &gate)?;
+    let v = ring.eigenvalues_mm2;
+    // Mouth width direction: the ring's largest spread if it is clearly elongated, else the
+    // camera's x axis projected into the plane. Sign: towards camera +x.
+    let mut x_hint = if v[2] > 1.3 * v[1] {
+        ring.axes[2]
+    } else {
+        [1.0, 0.0, 0.0]
+    };
+    if x_hint[0] < 0.0 {
+        x_hint = [-x_hint[0], -x_hint[1], -x_hint[2]];
+    }
+    let frame = Frame::from_normal(ring.plane.point_mm, ring.plane.normal, x_hint)
+        .ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    let pts = || {
+        cells
+            .iter()
+            .map(|c| c.centroid_mm())
+            .filter(|p| gate.contains(*p))
+    };
+    let band = gate::PLANE_BAND_MM + 1.0;
+    let (mut surface, mut metrics) = quadric::fit_surface(
+        pts().filter(|p| libm::fabsf(frame.to_local(*p)[2]) < band),
+        &frame,
+    )?;
+    for _ in 0..3 {
+        let s = surface;
+        (surface, metrics) = quadric::fit_surface(
+            pts().filter(|p| (-BEHIND_MM..=FRONT_MM).contains(&s.residual_mm(*p))),
+            &frame,
+        )?;
+    }
+    let mut a = Analysis {
+        gate,
+        frame,
+        surface,
+        surface_metrics: metrics,
+        gated: 0,
+        surface_points: 0,
+        front_points: 0,
+        cavity_points: 0,
+        surface_centroid: [0.0; 2],
+        cavity_centroid: [0.0; 2],
+    };
+    let (mut s_sum, mut c_sum) = ([0.0f32; 2], [0.0f32; 2]);
+    for p in pts() {
+        a.gated += 1;
+        let l = frame.to_local(p);
+        let r = l[2] - surface.height_mm(l[0], l[1]);
+        if r > FRONT_MM {
+            a.front_points += 1;
+        } else if r >= -BEHIND_MM {
+            a.surface_points += 1;
+            s_sum = [s_sum[0] + l[0], s_sum[1] + l[1]];
+        } else if r < -CAVITY_MM {
+            a.cavity_points += 1;
+            c_sum = [c_sum[0] + l[0], c_sum[1] + l[1]];
+        }
+    }
+    if a.surface_points < 6 {
+        return Err(Error::TooFewPoints {
+            needed: 6,
+            got: a.surface_points,
+        });
+    }
+    let ns = a.surface_points as f32;
+    a.surface_centroid = [s_sum[0] / ns, s_sum[1] / ns];
+    if a.cavity_points > 0 {
+        let nc = a.cavity_points as f32;
+        a.cavity_centroid = [c_sum[0] / nc, c_sum[1] / nc];
+    }
+    Ok(a)
+}
+
+/// An ellipse or a circle fitted to the traced contour.
+#[derive(Debug, Clone, Copy)]
+enum Curve {
+    Ellipse(Ellipse2),
+    Circle(Circle2),
+}
+
+impl Curve {
+    fn distance_mm(&self, p: [f32; 2]) -> f32 {
+        match self {
+            Curve::Ellipse(e) => e.distance_mm(p),
+            Curve::Circle(c) => libm::fabsf(c.distance_mm(p)),
+        }
+    }
+    fn normaliser(&self) -> Normaliser {
+        match self {
+            Curve::Ellipse(e) => Normaliser {
+                centre: e.centre_mm,
+                cos: libm::cosf(e.angle_rad),
+                sin: libm::sinf(e.angle_rad),
+                a_mm: e.semi_major_mm.max(1.0),
+                b_mm: e.semi_minor_mm.max(1.0),
+            },
+            Curve::Circle(c) => Normaliser {
+                a_mm: c.radius_mm.max(1.0),
+                b_mm: c.radius_mm.max(1.0),
+                ..Normaliser::circle(c.centre_mm)
+            },
+        }
+    }
+    fn centre(&self) -> [f32; 2] {
+        match self {
+            Curve::Ellipse(e) => e.centre_mm,
+            Curve::Circle(c) => c.centre_mm,
+        }
+    }
+}
+
+fn uv(p: [f32; 3]) -> [f32; 2] {
+    [p[0], p[1]]
+}
+
+/// Fits the curve to the traced contour, refines it, trims outliers and refits.
+fn fit_curve(contour: &mut Contour, circle_model: bool) -> Result<(Curve, f32), Error> {
+    let mut curve = fit_once(contour, circle_model)?;
+    for _ in 0..2 {
+        let rms = contour_rms(contour, &curve);
+        let limit = (3.0 * rms).max(TRIM_MIN_MM);
+        let mut trimmed = false;
+        for b in 0..BINS {
+            if contour.traced[b] && curve.distance_mm(uv(contour.points[b])) > limit {
+                contour.traced[b] = false;
+                trimmed = true;
+            }
+        }
+        if !trimmed {
+            break;
+        }
+        curve = fit_once(contour, circle_model)?;
+    }
+    Ok((curve, contour_rms(contour, &curve)))
+}
+
+fn fit_once(contour: &Contour, circle_model: bool) -> Result<Curve, Error> {
+    if contour.count() < MIN_CONTOUR {
+        return Err(Error::Degenerate(Degeneracy::NoContour));
+    }
+    let pts = contour.iter().map(uv);
+    Ok(if circle_model {
+        let c = circle::fit_hyper(pts.clone())?;
+        Curve::Circle(
+            circle::refine_geometric(pts, c, REFINE_MAX_ITER)
+                .map(|r| r.0)
+                .unwrap_or(c),
+        )
+    } else {
+        let e = ellipse::fit_direct(pts.clone())?;
+        Curve::Ellipse(
+            ellipse::refine_geometric(pts, e, REFINE_MAX_ITER)
+                .map(|r| r.0)
+                .unwrap_or(e),
+        )
+    })
+}
+
+fn contour_rms(contour: &Contour, curve: &Curve) -> f32 {
+    let (mut s, mut n) = (0.0f32, 0u32);
+    for p in contour.iter() {
+        let d = curve.distance_mm(uv(p));
+        s += d * d;
+        n += 1;
+    }
+    if n == 0 {
+        0.0
+    } else {
+        libm::sqrtf(s / n as f32)
+    }
+}
+
+/// The posture plane of the 3D contour: `w = α + β du + γ dv + κ e1²` around the curve's
+/// centre, `e1` along the mouth width (the bowl). Returns (local normal, `α`, metrics).
+fn contour_plane(
+    contour: &mut Contour,
+    centre: [f32; 2],
+    axis: (f32, f32),
+) -> Result<([f32; 3], f32, FitMetrics), Error> {
+    let solve = |contour: &Contour, with_bowl: bool| -> Option<[f32; 4]> {
+        let mut s2 = 0.0f32;
+        let mut n = 0u32;
+        for p in contour.iter() {
+            let (du, dv) = (p[0] - centre[0], p[1] - centre[1]);
+            s2 += du * du + dv * dv;
+            n += 1;
+        }
+        if n < 6 {
+            return None;
+        }
+        let s = libm::sqrtf(s2 / n as f32).max(1.0e-3);
+        let mut ata = Matrix4::<f32>::zeros();
+        let mut atb = Vector4::<f32>::zeros();
+        for p in contour.iter() {
+            let (du, dv) = ((p[0] - centre[0]) / s, (p[1] - centre[1]) / s);
+            let e1 = du * axis.0 + dv * axis.1;
+            let row = Vector4::new(1.0, du, dv, if with_bowl { e1 * e1 } else { 0.0 });
+            ata += row * row.transpose();
+            atb += row * p[2];
+        }
+        if !with_bowl {
+            ata[(3, 3)] = 1.0;
+        }
+        let trace = ata.trace();
+        let chol = ata.cholesky()?;
+        let l = chol.l_dirty();
+        let min_pivot = (0..4)
+            .map(|i| l[(i, i)] * l[(i, i)])
+            .fold(f32::INFINITY, f32::min);
+        if !(min_pivot > 1.0e-4 * trace) {
+            return None;
+        }
+        let x = chol.solve(&atb);
+        let c = [x[0], x[1] / s, x[2] / s, x[3] / (s * s)];
+        c.iter().all(|v| v.is_finite()).then_some(c)
+    };
+    let model = |c: &[f32; 4], p: [f32; 3]| {
+        let (du, dv) = (p[0] - centre[0], p[1] - centre[1]);
+        let e1 = du * axis.0 + dv * axis.1;
+        c[0] + c[1] * du + c[2] * dv + c[3] * e1 * e1
+    };
+    let fit = |contour: &Contour| solve(contour, true).or_else(|| solve(contour, false));
+    let mut c = fit(contour).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
+    let m = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
+    let limit = (3.0 * m.rmse_mm).max(0.8);
+    let mut trimmed = false;
+    for b in 0..BINS {
+        if contour.traced[b]
+            && libm::fabsf(contour.points[b][2] - model(&c, contour.points[b])) > limit
+        {
+            contour.traced[b] = false;
+            trimmed = true;
+        }
+    }
+    if trimmed {
+        c = fit(contour).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
+    }
+    let metrics = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
+    let n = normalize([-c[1], -c[2], 1.0]).ok_or(Error::NonFiniteInput)?;
+    Ok((n, c[0], metrics))
+}
+
+/// The contour path for an open or half-open mouth (or the attempt, in auto mode).
+struct ContourResult {
+    curve: Curve,
+    curve_rms_mm: f32,
+    contour: Contour,
+    evidence: StateEvidence,
+}
+
+fn trace_and_fit(
+    cells: &[Voxel],
+    a: &Analysis,
+    circle_model: Option<bool>,
+) -> Result<ContourResult, Error> {
+    let c0 = if a.cavity_points >= 8 {
+        a.cavity_centroid
+    } else {
+        a.surface_centroid
+    };
+    let gate = |p: [f32; 3]| a.gate.contains(p);
+    let mut contour = contour::trace(
+        cells,
+        gate,
+        &a.frame,
+        &a.surface,
+        &Normaliser::circle(c0),
+        40.0,
+    );
+    // First round: an ellipse unless a circle is known to be wanted.
+    let (first, _) = fit_curve(&mut contour, circle_model == Some(true))?;
+    let ev = evidence_of(&first, a);
+    let circle = circle_model.unwrap_or(state::classify(&ev) == MouthState::Open);
+    // Second round in the first curve's own coordinates.
+    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &first.normaliser(), 2.5);
+    let (curve, rms) = fit_curve(&mut contour, circle)?;
+    let evidence = if circle {
+        evidence_of(&fit_once(&contour, false).unwrap_or(curve), a)
+    } else {
+        evidence_of(&curve, a)
+    };
+    Ok(ContourResult {
+        curve,
+        curve_rms_mm: rms,
+        contour,
+        evidence,
+    })
+}
+
+fn evidence_of(curve: &Curve, a: &Analysis) -> StateEvidence {
+    let (w, h) = match curve {
+        Curve::Ellipse(e) => (2.0 * e.semi_major_mm, 2.0 * e.semi_minor_mm),
+        Curve::Circle(c) => (2.0 * c.radius_mm, 2.0 * c.radius_mm),
+    };
+    StateEvidence {
+        opening_width_mm: w,
+        opening_height_mm: h,
+        aspect: if w > 0.0 { h / w } else { 0.0 },
+        cavity_fraction: a.cavity_fraction(),
+    }
+}
+
+/// Robust estimate of one down-sampled cloud.
+pub(crate) fn estimate(
+    cells: &[Voxel],
+    policy: StatePolicy,
+    counts: PointCounts,
+) -> Result<Estimate, Error> {
+    let a = analyse(cells)?;
+    let mut flags = 0u16;
+    if a.gate.rejected as f32 > 0.05 * cells.len() as f32 {
+        flags |= QualityFlags::BACKGROUND;
+    }
+    if a.front_points as f32 > 0.03 * a.gated as f32 {
+        flags |= QualityFlags::OCCLUDER;
+    }
+    if a.surface_points < 60 {
+        flags |= QualityFlags::FEW_POINTS;
+    }
+    let counts = PointCounts {
+        surface: a.surface_points,
+        ..counts
+    };
+    let (state, source, attempt) = match policy {
+        StatePolicy::Given(MouthState::Closed) => (MouthState::Closed, StateSource::Given, None),
+        StatePolicy::Given(s) => {
+            let r = trace_and_fit(cells, &a, Some(s == MouthState::Open))?;
+            (s, StateSource::Given, Some(r))
+        }
+        StatePolicy::Auto => match trace_and_fit(cells, &a, None) {
+            Ok(r) => {
+                let s = state::classify(&r.evidence);
+                if s == MouthState::Closed {
+                    (s, StateSource::Auto, None)
+                } else {
+                    (s, StateSource::Auto, Some(r))
+                }
+            }
+            Err(Error::Degenerate(_))
+            | Err(Error::TooFewPoints { .. })
+            | Err(Error::NotConverged(_)) => (MouthState::Closed, StateSource::Auto, None),
+            Err(e) => return Err(e),
+        },
+    };
+    match attempt {
+        Some(r) => {
+            if source == StateSource::Given && state::classify(&r.evidence) != state {
+                flags |= QualityFlags::STATE_MISMATCH;
+            }
+            open_estimate(&a, r, state, source, flags, counts)
+        }
+        None => closed_estimate(cells, &a, source, flags, counts),
+    }
+}
+
+fn open_estimate(
+    a: &Analysis,
+    mut r: ContourResult,
+    state: MouthState,
+    source: StateSource,
+    mut flags: u16,
+    counts: PointCounts,
+) -> Result<Estimate, Error> {
+    let centre2 = r.curve.centre();
+    let axis = match r.curve {
+        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+        Curve::Circle(_) => (1.0, 0.0),
+    };
+    let (n_local, w_c, plane_metrics) = contour_plane(&mut r.contour, centre2, axis)?;
+    let f = &a.frame;
+    let centre = f.to_camera([centre2[0], centre2[1], w_c]);
+    let normal = towards_camera(f.dir_to_camera(n_local), centre);
+    let x_dir = f.dir_to_camera([axis.0, axis.1, 0.0]);
+    let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
+    let (sa, sb) = match r.curve {
+        Curve::Ellipse(e) => (e.semi_major_mm, e.semi_minor_mm),
+        Curve::Circle(c) => (c.radius_mm, c.radius_mm),
+    };
+    let conic = SpatialConic {
+        frame: pose.frame(),
+        semi_major_mm: sa,
+        semi_minor_mm: sb,
+    };
+    let model = if matches!(r.curve, Curve::Circle(_)) {
+        Model::Circle(conic)
+    } else {
+        Model::Ellipse(conic)
+    };
+    let traced = r.contour.count();
+    let coverage = traced as f32 / BINS as f32;
+    if coverage < 0.6 {
+        flags |= QualityFlags::PARTIAL_CONTOUR;
+    }
+    let rms = r.curve_rms_mm;
+    if rms > 1.5 || plane_metrics.rmse_mm > 1.5 {
+        flags |= QualityFlags::HIGH_RESIDUAL;
+    }
+    let mut score = ((coverage - 0.3) / 0.5).clamp(0.0, 1.0)
+        * (1.5 - 0.5 * rms.max(plane_metrics.rmse_mm)).clamp(0.2, 1.0);
+    if flags & QualityFlags::FEW_POINTS != 0 {
+        score *= 0.5;
+    }
+    if flags & QualityFlags::STATE_MISMATCH != 0 {
+        score *= 0.8;
+    }
+    // The contour's own figures: orthogonal residuals to the curve, R² of the contour plane.
+    let mut curve_abs = 0.0f32;
+    for p in r.contour.iter() {
+        curve_abs += r.curve.distance_mm(uv(p));
+    }
+    let fit = FitMetrics {
+        rmse_mm: contour_rms(&r.contour, &r.curve),
+        mae_mm: curve_abs / traced.max(1) as f32,
+        r2: plane_metrics.r2,
+        count: traced as u32,
+    };
+    Ok(Estimate {
+        state,
+        state_source: source,
+        evidence: r.evidence,
+        mode: Mode::Robust,
+        pose,
+        model,
+        fit,
+        points: PointCounts {
+            inliers: traced as u32,
+            ..counts
+        },
+        quality: Quality {
+            score,
+            arc_coverage: coverage,
+            flags: QualityFlags(flags),
+        },
+    })
+}
+
+fn closed_estimate(
+    cells: &[Voxel],
+    a: &Analysis,
+    source: StateSource,
+    mut flags: u16,
+    counts: PointCounts,
+) -> Result<Estimate, Error> {
+    let f = &a.frame;
+    let line = closed::lip_line(
+        cells,
+        |p| a.is_surface(p),
+        f,
+        &a.surface,
+        a.surface_centroid,
+    );
+    let (centre_l, slope, coverage, width) = match line {
+        Some(l) => (l.centre, l.slope, 1.0, l.width_mm),
+        None => {
+            flags |= QualityFlags::PARTIAL_CONTOUR;
+            let c = a.surface_centroid;
+            ([c[0], c[1], a.surface.height_mm(c[0], c[1])], 0.0, 0.0, 0.0)
+        }
+    };
+    let centre = f.to_camera(centre_l);
+    let normal = a
+        .surface
+        .normal_at(centre_l[0], centre_l[1])
+        .ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    let x_dir = f.dir_to_camera([1.0, slope, 0.0]);
+    let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    // Balance of lip points above and below the lip line: a spoon hiding one lip leaves the
+    // fit one-sided.
+    let (mut above, mut below) = (0u32, 0u32);
+    for c in cells {
+        let p = c.centroid_mm();
+        if a.is_surface(p) {
+            let l = f.to_local(p);
+            if l[1] < centre_l[1] + slope * (l[0] - centre_l[0]) {
+                above += 1;
+            } else {
+                below += 1;
+            }
+        }
+    }
+    let balance = above.min(below) as f32 / above.max(below).max(1) as f32;
+    if balance < 0.4 {
+        flags |= QualityFlags::ONE_SIDED;
+    }
+    let m = a.surface_metrics;
+    if m.rmse_mm > 1.5 {
+        flags |= QualityFlags::HIGH_RESIDUAL;
+    }
+    let mut score = (balance / 0.6).clamp(0.0, 1.0) * (1.5 - 0.5 * m.rmse_mm).clamp(0.2, 1.0);
+    if line.is_none() {
+        score *= 0.5;
+    }
+    if flags & QualityFlags::FEW_POINTS != 0 {
+        score *= 0.5;
+    }
+    let evidence = StateEvidence {
+        opening_width_mm: width,
+        cavity_fraction: a.cavity_fraction(),
+        ..StateEvidence::default()
+    };
+    debug_assert!(dot(pose.normal, normal) > 0.99);
+    Ok(Estimate {
+        state: MouthState::Closed,
+        state_source: source,
+        evidence,
+        mode: Mode::Robust,
+        pose,
+        model: Model::Quadric(a.surface),
+        fit: m,
+        points: PointCounts {
+            inliers: m.count,
+            ..counts
+        },
+        quality: Quality {
+            score,
+            arc_coverage: coverage,
+            flags: QualityFlags(flags),
+        },
+    })
+}
