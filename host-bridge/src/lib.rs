@@ -10,6 +10,7 @@
 //! - [`commands`]: `fit`, `voxel`, `eval` (and `synth` in [`synth`]).
 
 pub mod commands;
+pub mod export;
 pub mod input;
 pub mod io;
 pub mod report;

@@ -77,14 +77,48 @@ pub fn resolve_anchor(config: &Config, input: &Input) -> Config {
 
 /// Runs the whole pipeline on one loaded input.
 pub fn estimate(input: &Input, config: &Config, capacity: Option<usize>) -> (Result<Estimate, Error>, Timing) {
+    estimate_traced(input, config, capacity, None)
+}
+
+/// [`estimate`], handing the traced contour points (camera frame, mm) to `contour`.
+pub fn estimate_traced(
+    input: &Input,
+    config: &Config,
+    capacity: Option<usize>,
+    contour: Option<&mut Vec<[f32; 3]>>,
+) -> (Result<Estimate, Error>, Timing) {
     let config = resolve_anchor(config, input);
     let mut est = Estimator::from_storage(storage_for(input, capacity));
     let t0 = Instant::now();
     let fed = est.begin(&config).and_then(|_| feed(&mut est, input));
     let t1 = Instant::now();
-    let result = fed.and_then(|_| est.finish());
+    let result = match contour {
+        Some(out) => {
+            let mut sink = |p: [f32; 3]| out.push(p);
+            fed.and_then(|_| est.finish_traced(Some(&mut sink)))
+        }
+        None => fed.and_then(|_| est.finish()),
+    };
     let t2 = Instant::now();
     let voxel_us = (t1 - t0).as_secs_f64() * 1e6;
     let fit_us = (t2 - t1).as_secs_f64() * 1e6;
     (result, Timing { voxel_us, fit_us, total: voxel_us + fit_us })
+}
+
+/// The input's points as the kernel sees them before down-sampling (deprojected for a depth
+/// frame), mm.
+pub fn points_of(input: &Input, config: &Config) -> Vec<[f32; 3]> {
+    match input {
+        Input::Cloud(p) => p.clone(),
+        Input::Depth { .. } => {
+            let mut est = Estimator::from_storage(storage_for(input, None));
+            let raw = Config { voxel_mm: 0.0, ..*config };
+            if est.begin(&raw).and_then(|_| feed(&mut est, input)).is_err() {
+                return Vec::new();
+            }
+            let mut g = est.grid().clone();
+            g.finalize();
+            g.points().collect()
+        }
+    }
 }

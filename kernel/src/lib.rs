@@ -23,6 +23,8 @@
 //! - [`pose`]: posture frame, Euler ZYX, `T_mp` (Eq. 11), angle and Euler deviations.
 //! - [`state`]: mouth state, given or classified from the geometry.
 //! - [`estimate`]: the result type.
+//! - `wire`: the serial protocol (COBS + CRC-32 framed postcard messages; `docs/PROTOCOL.md`).
+//! - `service`: the device side of that protocol, a transport-agnostic state machine.
 //!
 //! ## Units
 //! Millimetres and radians everywhere; the camera frame is x right, y down, z forward.
@@ -31,6 +33,7 @@
 //! - `std`: `std::error::Error` comes through `core::error::Error`; nothing else changes.
 //! - `defmt`: `defmt::Format` for public types.
 //! - `serde`: `Serialize`/`Deserialize` for configuration, estimates and errors.
+//! - `wire` (default): the `wire` and `service` modules; implies `serde`, adds `postcard`.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -48,8 +51,12 @@ mod paper;
 pub mod pipeline;
 pub mod pose;
 mod robust;
+#[cfg(feature = "wire")]
+pub mod service;
 pub mod state;
 pub mod voxel;
+#[cfg(feature = "wire")]
+pub mod wire;
 
 pub use error::{ConfigError, Degeneracy, Error, Solver};
 pub use estimate::{Estimate, Mode, Model};

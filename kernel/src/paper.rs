@@ -32,7 +32,7 @@ pub(crate) fn estimate(
     let (state, source, evidence) = match policy {
         StatePolicy::Given(s) => (s, StateSource::Given, StateEvidence::default()),
         StatePolicy::Auto => {
-            let r = crate::robust::estimate(cells, StatePolicy::Auto, counts)?;
+            let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, None)?;
             (r.state, StateSource::Auto, r.evidence)
         }
     };

@@ -135,6 +135,13 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     /// A grid overflow is an error ([`Error::CapacityExceeded`] with the dropped count): a
     /// posture from a truncated cloud could be silently wrong.
     pub fn finish(&mut self) -> Result<Estimate, Error> {
+        self.finish_traced(None)
+    }
+
+    /// [`Estimator::finish`], also handing every traced contour point (camera frame, mm) to
+    /// `contour_sink`: the inner contour of an opening, or the outer lip border of a closed
+    /// mouth (robust mode only). For figures, exports and diagnostics.
+    pub fn finish_traced(&mut self, contour_sink: Option<&mut dyn FnMut([f32; 3])>) -> Result<Estimate, Error> {
         self.grid.check_capacity()?;
         let stats = self.grid.stats();
         let counts = PointCounts {
@@ -150,7 +157,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             ..counts
         };
         match self.config.mode {
-            Mode::Robust => robust::estimate(cells, self.config.state, counts),
+            Mode::Robust => robust::estimate(cells, self.config.state, counts, contour_sink),
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
         }
     }

@@ -19,7 +19,11 @@ pub struct Pinhole {
 impl Pinhole {
     /// Deprojects pixel (`u`, `v`) at depth `z_mm`.
     pub fn deproject_mm(&self, u_px: f64, v_px: f64, z_mm: f64) -> [f64; 3] {
-        [z_mm * (u_px - self.ppx_px) / self.fx_px, z_mm * (v_px - self.ppy_px) / self.fy_px, z_mm]
+        [
+            z_mm * (u_px - self.ppx_px) / self.fx_px,
+            z_mm * (v_px - self.ppy_px) / self.fy_px,
+            z_mm,
+        ]
     }
 
     /// Deprojects pixel (`u`, `v`) with a raw depth count.
@@ -41,7 +45,10 @@ impl Pinhole {
 
     /// Projects a camera-frame point back to pixel coordinates (for round-trip checks).
     pub fn project(&self, p_mm: [f64; 3]) -> [f64; 2] {
-        [self.fx_px * p_mm[0] / p_mm[2] + self.ppx_px, self.fy_px * p_mm[1] / p_mm[2] + self.ppy_px]
+        [
+            self.fx_px * p_mm[0] / p_mm[2] + self.ppx_px,
+            self.fy_px * p_mm[1] / p_mm[2] + self.ppy_px,
+        ]
     }
 }
 
@@ -49,7 +56,13 @@ impl Pinhole {
 mod tests {
     use super::*;
 
-    const K: Pinhole = Pinhole { fx_px: 400.0, fy_px: 500.0, ppx_px: 320.0, ppy_px: 240.0, depth_unit_mm: 0.1 };
+    const K: Pinhole = Pinhole {
+        fx_px: 400.0,
+        fy_px: 500.0,
+        ppx_px: 320.0,
+        ppy_px: 240.0,
+        depth_unit_mm: 0.1,
+    };
 
     #[test]
     fn closed_form_pixels() {

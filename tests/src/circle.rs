@@ -23,19 +23,50 @@ impl Circle {
     }
     /// The point at angle `t` (radians).
     pub fn point_at(&self, t: f64) -> [f64; 2] {
-        [self.centre_mm[0] + self.radius_mm * t.cos(), self.centre_mm[1] + self.radius_mm * t.sin()]
+        [
+            self.centre_mm[0] + self.radius_mm * t.cos(),
+            self.centre_mm[1] + self.radius_mm * t.sin(),
+        ]
     }
 }
 
 /// Sum of squared orthogonal distances of `points` to `circle` (the geometric cost).
 pub fn geometric_cost(points: &[[f64; 2]], circle: &Circle) -> f64 {
-    points.iter().map(|p| circle.signed_distance(*p).powi(2)).sum()
+    points
+        .iter()
+        .map(|p| circle.signed_distance(*p).powi(2))
+        .sum()
+}
+
+/// The Gauss-Newton matrix `J^T J` of the orthogonal residuals at `circle`, parameters
+/// `(cx, cy, r)`: the cost's curvature, `cost(p + d) ~ cost(p) + d^T J^T J d` near the
+/// optimum. Used to turn a cost tolerance into per-parameter tolerances.
+pub fn normal_matrix(points: &[[f64; 2]], circle: &Circle) -> DMatrix<f64> {
+    let mut h = DMatrix::zeros(3, 3);
+    for p in points {
+        let (dx, dy) = (p[0] - circle.centre_mm[0], p[1] - circle.centre_mm[1]);
+        let d = dx.hypot(dy);
+        let j = if d > 0.0 {
+            [-dx / d, -dy / d, -1.0]
+        } else {
+            [0.0, 0.0, -1.0]
+        };
+        for a in 0..3 {
+            for b in 0..3 {
+                h[(a, b)] += j[a] * j[b];
+            }
+        }
+    }
+    h
 }
 
 /// Checks the point count and classifies coincident/collinear sets (shared with the ellipse).
 pub(crate) fn check_spread(points: &[[f64; 2]], needed: usize) -> Result<[f64; 2], RefError> {
     if points.len() < needed {
-        return Err(RefError::TooFewPoints { needed, got: points.len() });
+        return Err(RefError::TooFewPoints {
+            needed,
+            got: points.len(),
+        });
     }
     check_finite(points)?;
     let c = centroid(points);
@@ -62,14 +93,23 @@ pub fn fit_kasa(points: &[[f64; 2]]) -> Result<Circle, RefError> {
         1 => points[i][1] - c[1],
         _ => 1.0,
     });
-    let b = DVector::from_fn(n, |i, _| -((points[i][0] - c[0]).powi(2) + (points[i][1] - c[1]).powi(2)));
-    let sol = a.svd(true, true).solve(&b, 0.0).map_err(|_| RefError::Singular)?;
+    let b = DVector::from_fn(n, |i, _| {
+        -((points[i][0] - c[0]).powi(2) + (points[i][1] - c[1]).powi(2))
+    });
+    let sol = a
+        .svd(true, true)
+        .solve(&b, 0.0)
+        .map_err(|_| RefError::Singular)?;
     let (cx, cy) = (-sol[0] / 2.0, -sol[1] / 2.0);
     let r2 = cx * cx + cy * cy - sol[2];
-    if !(r2 > 0.0) {
+    // Also refuses NaN.
+    if r2.is_nan() || r2 <= 0.0 {
         return Err(RefError::Singular);
     }
-    Ok(Circle { centre_mm: [cx + c[0], cy + c[1]], radius_mm: r2.sqrt() })
+    Ok(Circle {
+        centre_mm: [cx + c[0], cy + c[1]],
+        radius_mm: r2.sqrt(),
+    })
 }
 
 /// Geometric circle fit: minimises the sum of squared orthogonal distances by
@@ -78,9 +118,13 @@ pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Circle, RefError> {
     let start = fit_kasa(points)?;
     let c = centroid(points);
     let local: Vec<[f64; 2]> = points.iter().map(|p| [p[0] - c[0], p[1] - c[1]]).collect();
-    let x0 = DVector::from_vec(vec![start.centre_mm[0] - c[0], start.centre_mm[1] - c[1], start.radius_mm]);
+    let x0 = DVector::from_vec(vec![
+        start.centre_mm[0] - c[0],
+        start.centre_mm[1] - c[1],
+        start.radius_mm,
+    ]);
     let model = |x: &DVector<f64>| {
-        if !(x[2] > 0.0) {
+        if x[2].is_nan() || x[2] <= 0.0 {
             return None;
         }
         let n = local.len();
@@ -103,7 +147,10 @@ pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Circle, RefError> {
         return Err(RefError::NotConverged);
     }
     let p = out.params;
-    Ok(Circle { centre_mm: [p[0] + c[0], p[1] + c[1]], radius_mm: p[2] })
+    Ok(Circle {
+        centre_mm: [p[0] + c[0], p[1] + c[1]],
+        radius_mm: p[2],
+    })
 }
 
 #[cfg(test)]
@@ -111,15 +158,25 @@ mod tests {
     use super::*;
 
     fn arc(c: Circle, t0: f64, t1: f64, n: usize) -> Vec<[f64; 2]> {
-        (0..n).map(|i| c.point_at(t0 + (t1 - t0) * i as f64 / (n - 1) as f64)).collect()
+        (0..n)
+            .map(|i| c.point_at(t0 + (t1 - t0) * i as f64 / (n - 1) as f64))
+            .collect()
     }
 
     #[test]
     fn exact_circle_is_recovered_by_both_fits() {
-        let c = Circle { centre_mm: [120.0, -80.0], radius_mm: 17.5 };
-        for pts in [arc(c, 0.0, 6.0, 40), arc(c, 1.0, 1.0 + std::f64::consts::PI, 25)] {
+        let c = Circle {
+            centre_mm: [120.0, -80.0],
+            radius_mm: 17.5,
+        };
+        for pts in [
+            arc(c, 0.0, 6.0, 40),
+            arc(c, 1.0, 1.0 + std::f64::consts::PI, 25),
+        ] {
             for f in [fit_kasa(&pts).unwrap(), fit_geometric(&pts).unwrap()] {
-                assert!((f.centre_mm[0] - 120.0).abs() < 1e-9 && (f.centre_mm[1] + 80.0).abs() < 1e-9);
+                assert!(
+                    (f.centre_mm[0] - 120.0).abs() < 1e-9 && (f.centre_mm[1] + 80.0).abs() < 1e-9
+                );
                 assert!((f.radius_mm - 17.5).abs() < 1e-9);
             }
         }
@@ -144,7 +201,10 @@ mod tests {
 
     #[test]
     fn geometric_fit_beats_kasa_on_a_noisy_short_arc() {
-        let c = Circle { centre_mm: [0.0, 0.0], radius_mm: 20.0 };
+        let c = Circle {
+            centre_mm: [0.0, 0.0],
+            radius_mm: 20.0,
+        };
         let pts: Vec<[f64; 2]> = (0..30)
             .map(|i| {
                 let t = 0.2 + 1.2 * i as f64 / 29.0;
@@ -160,7 +220,10 @@ mod tests {
 
     #[test]
     fn degenerate_inputs_are_typed_errors() {
-        assert_eq!(fit_geometric(&[[0.0, 0.0], [1.0, 1.0]]), Err(RefError::TooFewPoints { needed: 3, got: 2 }));
+        assert_eq!(
+            fit_geometric(&[[0.0, 0.0], [1.0, 1.0]]),
+            Err(RefError::TooFewPoints { needed: 3, got: 2 })
+        );
         assert_eq!(fit_geometric(&[[3.0, 4.0]; 6]), Err(RefError::Coincident));
         let line: Vec<[f64; 2]> = (0..8).map(|i| [i as f64, 1.0 - 0.5 * i as f64]).collect();
         assert_eq!(fit_geometric(&line), Err(RefError::Collinear));

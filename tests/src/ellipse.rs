@@ -50,19 +50,31 @@ pub fn axis_angle_difference(a: f64, b: f64) -> f64 {
 impl Ellipse {
     /// The same ellipse with `semi_major >= semi_minor` and the angle in `(-pi/2, pi/2]`.
     pub fn canonical(self) -> Ellipse {
-        let (mut a, mut b, mut t) = (self.semi_major_mm.abs(), self.semi_minor_mm.abs(), self.angle_rad);
+        let (mut a, mut b, mut t) = (
+            self.semi_major_mm.abs(),
+            self.semi_minor_mm.abs(),
+            self.angle_rad,
+        );
         if b > a {
             std::mem::swap(&mut a, &mut b);
             t += FRAC_PI_2;
         }
-        Ellipse { centre_mm: self.centre_mm, semi_major_mm: a, semi_minor_mm: b, angle_rad: wrap_half_turn(t) }
+        Ellipse {
+            centre_mm: self.centre_mm,
+            semi_major_mm: a,
+            semi_minor_mm: b,
+            angle_rad: wrap_half_turn(t),
+        }
     }
 
     /// The point at parameter `t`: `c + R(angle) (a cos t, b sin t)`.
     pub fn point_at(&self, t: f64) -> [f64; 2] {
         let (x, y) = (self.semi_major_mm * t.cos(), self.semi_minor_mm * t.sin());
         let (s, c) = self.angle_rad.sin_cos();
-        [self.centre_mm[0] + c * x - s * y, self.centre_mm[1] + s * x + c * y]
+        [
+            self.centre_mm[0] + c * x - s * y,
+            self.centre_mm[1] + s * x + c * y,
+        ]
     }
 
     /// `p` in the ellipse's own frame (centre at the origin, major axis along +x).
@@ -163,7 +175,10 @@ pub fn foot_point(e: &Ellipse, p: [f64; 2]) -> ([f64; 2], f64) {
     let d = (pl[0] - f[0]).hypot(pl[1] - f[1]);
     let inside = (pl[0] / a).powi(2) + (pl[1] / b).powi(2) < 1.0;
     let (s, c) = e.angle_rad.sin_cos();
-    let world = [e.centre_mm[0] + c * f[0] - s * f[1], e.centre_mm[1] + s * f[0] + c * f[1]];
+    let world = [
+        e.centre_mm[0] + c * f[0] - s * f[1],
+        e.centre_mm[1] + s * f[0] + c * f[1],
+    ];
     (world, if inside { -d } else { d })
 }
 
@@ -177,7 +192,7 @@ pub fn geometric_cost(points: &[[f64; 2]], e: &Ellipse) -> f64 {
 pub fn ellipse_from_conic(q: [f64; 6]) -> Option<Ellipse> {
     let [a, b, c, d, e, f] = q;
     let det = 4.0 * a * c - b * b;
-    if !(det > 0.0) {
+    if det.is_nan() || det <= 0.0 {
         return None;
     }
     // Centre: gradient zero, [2A B; B 2C] [x y]^T = -[D E]^T.
@@ -192,8 +207,13 @@ pub fn ellipse_from_conic(q: [f64; 6]) -> Option<Ellipse> {
     }
     let v0 = eig.eigenvectors.column(0);
     Some(
-        Ellipse { centre_mm: [xc, yc], semi_major_mm: s0.sqrt(), semi_minor_mm: s1.sqrt(), angle_rad: v0[1].atan2(v0[0]) }
-            .canonical(),
+        Ellipse {
+            centre_mm: [xc, yc],
+            semi_major_mm: s0.sqrt(),
+            semi_minor_mm: s1.sqrt(),
+            angle_rad: v0[1].atan2(v0[0]),
+        }
+        .canonical(),
     )
 }
 
@@ -202,29 +222,43 @@ pub fn ellipse_from_conic(q: [f64; 6]) -> Option<Ellipse> {
 pub fn fit_algebraic(points: &[[f64; 2]]) -> Result<Option<Ellipse>, RefError> {
     let c = circle::check_spread(points, 5)?;
     let n = points.len();
-    let s = (points.iter().map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let s = (points
+        .iter()
+        .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
     let m = DMatrix::from_fn(n, 6, |i, j| {
         let (u, v) = ((points[i][0] - c[0]) / s, (points[i][1] - c[1]) / s);
         [u * u, u * v, v * v, u, v, 1.0][j]
     });
-    let svd = nalgebra::SVD::try_new(m, false, true, f64::EPSILON, 10_000).ok_or(RefError::NotConverged)?;
+    let svd = nalgebra::SVD::try_new(m, false, true, f64::EPSILON, 10_000)
+        .ok_or(RefError::NotConverged)?;
     let v_t = svd.v_t.as_ref().expect("v_t requested");
     let q: Vec<f64> = (0..6).map(|j| v_t[(5, j)]).collect();
-    Ok(ellipse_from_conic([q[0], q[1], q[2], q[3], q[4], q[5]]).map(|e| Ellipse {
-        centre_mm: [e.centre_mm[0] * s + c[0], e.centre_mm[1] * s + c[1]],
-        semi_major_mm: e.semi_major_mm * s,
-        semi_minor_mm: e.semi_minor_mm * s,
-        angle_rad: e.angle_rad,
-    }))
+    Ok(
+        ellipse_from_conic([q[0], q[1], q[2], q[3], q[4], q[5]]).map(|e| Ellipse {
+            centre_mm: [e.centre_mm[0] * s + c[0], e.centre_mm[1] * s + c[1]],
+            semi_major_mm: e.semi_major_mm * s,
+            semi_minor_mm: e.semi_minor_mm * s,
+            angle_rad: e.angle_rad,
+        }),
+    )
 }
 
 /// Residuals and exact Jacobian of the signed foot-point distances at `x = (xc, yc, a, b, t)`.
 fn model(points: &[[f64; 2]], x: &DVector<f64>) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let (a, b) = (x[2], x[3]);
-    if !(a > 0.0 && b > 0.0) || !x.iter().all(|v| v.is_finite()) {
+    // Finite parameters with positive semi-axes only (NaN fails every comparison).
+    if !x.iter().all(|v| v.is_finite()) || a <= 0.0 || b <= 0.0 {
         return None;
     }
-    let e = Ellipse { centre_mm: [x[0], x[1]], semi_major_mm: a, semi_minor_mm: b, angle_rad: x[4] };
+    let e = Ellipse {
+        centre_mm: [x[0], x[1]],
+        semi_major_mm: a,
+        semi_minor_mm: b,
+        angle_rad: x[4],
+    };
     let (s, c) = x[4].sin_cos();
     let n = points.len();
     let mut r = DVector::zeros(n);
@@ -250,6 +284,22 @@ fn model(points: &[[f64; 2]], x: &DVector<f64>) -> Option<(DVector<f64>, DMatrix
     Some((r, j))
 }
 
+/// The Gauss-Newton matrix `J^T J` of the signed foot-point residuals at `e`, parameters
+/// `(xc, yc, a, b, angle)`: `cost(p + d) ~ cost(p) + d^T J^T J d` near the optimum. Used to
+/// turn a cost tolerance into per-parameter tolerances (an unidentifiable angle, on a near
+/// circle, shows up as a huge entry of the inverse).
+pub fn normal_matrix(points: &[[f64; 2]], e: &Ellipse) -> DMatrix<f64> {
+    let x = DVector::from_vec(vec![
+        e.centre_mm[0],
+        e.centre_mm[1],
+        e.semi_major_mm,
+        e.semi_minor_mm,
+        e.angle_rad,
+    ]);
+    let (_, j) = model(points, &x).expect("a valid ellipse");
+    j.transpose() * j
+}
+
 /// Geometric ellipse fit (at least 5 points, not collinear or coincident).
 pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Ellipse, RefError> {
     let c = circle::check_spread(points, 5)?;
@@ -272,20 +322,37 @@ pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Ellipse, RefError> {
     let mut best: Option<(f64, Ellipse)> = None;
     let mut any_unconverged = false;
     for s in starts {
-        let x0 = DVector::from_vec(vec![s.centre_mm[0], s.centre_mm[1], s.semi_major_mm, s.semi_minor_mm, s.angle_rad]);
-        let Some(out) = lm::minimise(x0, |x| model(&local, x), 1000) else { continue };
+        let x0 = DVector::from_vec(vec![
+            s.centre_mm[0],
+            s.centre_mm[1],
+            s.semi_major_mm,
+            s.semi_minor_mm,
+            s.angle_rad,
+        ]);
+        let Some(out) = lm::minimise(x0, |x| model(&local, x), 1000) else {
+            continue;
+        };
         if !out.converged {
             any_unconverged = true;
             continue;
         }
         let p = out.params;
-        let e = Ellipse { centre_mm: [p[0], p[1]], semi_major_mm: p[2], semi_minor_mm: p[3], angle_rad: p[4] }.canonical();
+        let e = Ellipse {
+            centre_mm: [p[0], p[1]],
+            semi_major_mm: p[2],
+            semi_minor_mm: p[3],
+            angle_rad: p[4],
+        }
+        .canonical();
         if best.is_none_or(|(bc, _)| out.cost < bc) {
             best = Some((out.cost, e));
         }
     }
     match best {
-        Some((_, e)) => Ok(Ellipse { centre_mm: [e.centre_mm[0] + c[0], e.centre_mm[1] + c[1]], ..e }),
+        Some((_, e)) => Ok(Ellipse {
+            centre_mm: [e.centre_mm[0] + c[0], e.centre_mm[1] + c[1]],
+            ..e
+        }),
         None if any_unconverged => Err(RefError::NotConverged),
         None => Err(RefError::Singular),
     }
@@ -295,7 +362,12 @@ pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Ellipse, RefError> {
 mod tests {
     use super::*;
 
-    const E: Ellipse = Ellipse { centre_mm: [30.0, -12.0], semi_major_mm: 25.0, semi_minor_mm: 10.0, angle_rad: 0.6 };
+    const E: Ellipse = Ellipse {
+        centre_mm: [30.0, -12.0],
+        semi_major_mm: 25.0,
+        semi_minor_mm: 10.0,
+        angle_rad: 0.6,
+    };
 
     fn close(a: Ellipse, b: Ellipse, tol: f64) -> bool {
         (a.centre_mm[0] - b.centre_mm[0]).abs() < tol
@@ -307,7 +379,12 @@ mod tests {
 
     #[test]
     fn foot_points_in_closed_form_cases() {
-        let e = Ellipse { centre_mm: [0.0, 0.0], semi_major_mm: 5.0, semi_minor_mm: 3.0, angle_rad: 0.0 };
+        let e = Ellipse {
+            centre_mm: [0.0, 0.0],
+            semi_major_mm: 5.0,
+            semi_minor_mm: 3.0,
+            angle_rad: 0.0,
+        };
         // On the major axis outside: the vertex, distance 2.
         let (f, d) = foot_point(&e, [7.0, 0.0]);
         assert!((f[0] - 5.0).abs() < 1e-15 && f[1].abs() < 1e-15 && (d - 2.0).abs() < 1e-15);
@@ -322,17 +399,33 @@ mod tests {
         let (f, d) = foot_point(&e, [1.6, 0.0]);
         assert!((f[0] - 2.5).abs() < 1e-12);
         let y = 3.0 * (1.0 - 0.25f64).sqrt();
-        assert!((f[1].abs() - y).abs() < 1e-12 && (d + (0.9f64.powi(2) + y * y).sqrt()).abs() < 1e-12);
+        assert!(
+            (f[1].abs() - y).abs() < 1e-12 && (d + (0.9f64.powi(2) + y * y).sqrt()).abs() < 1e-12
+        );
         // On the curve: distance 0.
         assert!(foot_point(&E, E.point_at(2.0)).1.abs() < 1e-12);
         // A circle: radial distance.
-        let c = Ellipse { centre_mm: [1.0, 1.0], semi_major_mm: 4.0, semi_minor_mm: 4.0, angle_rad: 0.3 };
+        let c = Ellipse {
+            centre_mm: [1.0, 1.0],
+            semi_major_mm: 4.0,
+            semi_minor_mm: 4.0,
+            angle_rad: 0.3,
+        };
         assert!((foot_point(&c, [4.0, 5.0]).1 - 1.0).abs() < 1e-12);
     }
 
     #[test]
     fn foot_point_is_the_true_minimum_over_a_dense_sampling() {
-        for (k, p) in [[70.0, 5.0], [31.0, -11.0], [10.0, 0.0], [30.5, 0.0], [-5.0, -40.0]].iter().enumerate() {
+        for (k, p) in [
+            [70.0, 5.0],
+            [31.0, -11.0],
+            [10.0, 0.0],
+            [30.5, 0.0],
+            [-5.0, -40.0],
+        ]
+        .iter()
+        .enumerate()
+        {
             let (_, d) = foot_point(&E, *p);
             let brute = (0..200_000)
                 .map(|i| {
@@ -341,7 +434,10 @@ mod tests {
                 })
                 .fold(f64::INFINITY, f64::min);
             // Sampling step 25 mm * 3e-5 rad: the brute minimum overshoots by < 1e-6 mm.
-            assert!(d.abs() <= brute + 1e-12 && brute - d.abs() < 1e-6, "case {k}: {d} vs {brute}");
+            assert!(
+                d.abs() <= brute + 1e-12 && brute - d.abs() < 1e-6,
+                "case {k}: {d} vs {brute}"
+            );
         }
     }
 
@@ -354,9 +450,20 @@ mod tests {
         let qb = 2.0 * c * s * (ia - ib);
         let qc = s * s * ia + c * c * ib;
         let [x0, y0] = E.centre_mm;
-        let q = [qa, qb, qc, -2.0 * qa * x0 - qb * y0, -2.0 * qc * y0 - qb * x0, qa * x0 * x0 + qb * x0 * y0 + qc * y0 * y0 - 1.0];
+        let q = [
+            qa,
+            qb,
+            qc,
+            -2.0 * qa * x0 - qb * y0,
+            -2.0 * qc * y0 - qb * x0,
+            qa * x0 * x0 + qb * x0 * y0 + qc * y0 * y0 - 1.0,
+        ];
         assert!(close(ellipse_from_conic(q).unwrap(), E, 1e-9));
-        assert!(close(ellipse_from_conic(q.map(|v| -3.0 * v)).unwrap(), E, 1e-9));
+        assert!(close(
+            ellipse_from_conic(q.map(|v| -3.0 * v)).unwrap(),
+            E,
+            1e-9
+        ));
         // A hyperbola x^2 - y^2 = 1 is refused.
         assert_eq!(ellipse_from_conic([1.0, 0.0, -1.0, 0.0, 0.0, -1.0]), None);
     }
@@ -364,8 +471,13 @@ mod tests {
     #[test]
     fn exact_ellipses_are_recovered_from_full_and_half_arcs() {
         for (t0, span) in [(0.0, 6.2), (0.4, PI), (2.0, 4.0)] {
-            let pts: Vec<[f64; 2]> = (0..40).map(|i| E.point_at(t0 + span * i as f64 / 39.0)).collect();
-            assert!(close(fit_algebraic(&pts).unwrap().unwrap(), E, 1e-8), "algebraic {t0}");
+            let pts: Vec<[f64; 2]> = (0..40)
+                .map(|i| E.point_at(t0 + span * i as f64 / 39.0))
+                .collect();
+            assert!(
+                close(fit_algebraic(&pts).unwrap().unwrap(), E, 1e-8),
+                "algebraic {t0}"
+            );
             let g = fit_geometric(&pts).unwrap();
             assert!(close(g, E, 1e-8), "geometric {t0}: {g:?}");
         }
@@ -395,7 +507,10 @@ mod tests {
 
     #[test]
     fn degenerate_inputs_are_typed_errors() {
-        assert_eq!(fit_geometric(&[[0.0, 0.0]; 4]), Err(RefError::TooFewPoints { needed: 5, got: 4 }));
+        assert_eq!(
+            fit_geometric(&[[0.0, 0.0]; 4]),
+            Err(RefError::TooFewPoints { needed: 5, got: 4 })
+        );
         assert_eq!(fit_geometric(&[[2.0, 2.0]; 9]), Err(RefError::Coincident));
         let line: Vec<[f64; 2]> = (0..9).map(|i| [i as f64, 3.0 * i as f64]).collect();
         assert_eq!(fit_geometric(&line), Err(RefError::Collinear));
@@ -403,12 +518,21 @@ mod tests {
 
     #[test]
     fn canonical_form_and_transforms() {
-        let e = Ellipse { centre_mm: [0.0, 0.0], semi_major_mm: 2.0, semi_minor_mm: 5.0, angle_rad: 0.1 }.canonical();
+        let e = Ellipse {
+            centre_mm: [0.0, 0.0],
+            semi_major_mm: 2.0,
+            semi_minor_mm: 5.0,
+            angle_rad: 0.1,
+        }
+        .canonical();
         assert_eq!((e.semi_major_mm, e.semi_minor_mm), (5.0, 2.0));
         assert!((e.angle_rad - (0.1 + FRAC_PI_2 - PI)).abs() < 1e-15);
         let t = E.transformed(FRAC_PI_2, [1.0, 2.0]);
         assert!((t.centre_mm[0] - 13.0).abs() < 1e-12 && (t.centre_mm[1] - 32.0).abs() < 1e-12);
         assert!(axis_angle_difference(t.angle_rad, 0.6 + FRAC_PI_2) < 1e-12);
-        assert!((wrap_half_turn(PI) - 0.0).abs() < 1e-15 && (wrap_half_turn(FRAC_PI_2) - FRAC_PI_2).abs() < 1e-15);
+        assert!(
+            (wrap_half_turn(PI) - 0.0).abs() < 1e-15
+                && (wrap_half_turn(FRAC_PI_2) - FRAC_PI_2).abs() < 1e-15
+        );
     }
 }

@@ -36,7 +36,11 @@ pub fn cloud(n: std::ops::RangeInclusive<usize>) -> impl Strategy<Value = Vec<[f
         .prop_map(|((cx, cy, cz), (ex, ey, ez), unit)| {
             unit.into_iter()
                 .map(|(a, b, c)| {
-                    [(cx + (a - 0.5) * ex) as f32, (cy + (b - 0.5) * ey) as f32, (cz + (c - 0.5) * ez) as f32]
+                    [
+                        (cx + (a - 0.5) * ex) as f32,
+                        (cy + (b - 0.5) * ey) as f32,
+                        (cz + (c - 0.5) * ez) as f32,
+                    ]
                 })
                 .collect()
         })
@@ -49,7 +53,8 @@ pub fn voxel_mm() -> impl Strategy<Value = f32> {
 
 /// A unit vector facing the camera (negative z) within `max_tilt_rad` of the optical axis.
 pub fn facing_normal(max_tilt_rad: f64) -> impl Strategy<Value = [f64; 3]> {
-    (0.0..max_tilt_rad, -PI..PI).prop_map(|(tilt, az)| [tilt.sin() * az.cos(), tilt.sin() * az.sin(), -tilt.cos()])
+    (0.0..max_tilt_rad, -PI..PI)
+        .prop_map(|(tilt, az)| [tilt.sin() * az.cos(), tilt.sin() * az.sin(), -tilt.cos()])
 }
 
 /// A uniformly random unit vector (any orientation).
@@ -62,7 +67,11 @@ pub fn any_unit_vector() -> impl Strategy<Value = [f64; 3]> {
 
 /// Two unit vectors spanning the plane orthogonal to the unit vector `n`.
 pub fn plane_basis(n: [f64; 3]) -> ([f64; 3], [f64; 3]) {
-    let t = if n[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let t = if n[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
     let u = crate::pose::cross(n, t);
     let lu = crate::pose::norm(u);
     let u = u.map(|v| v / lu);
@@ -79,7 +88,13 @@ pub fn gaussian(u1: f64, u2: f64) -> f64 {
 /// (minor/major) in `ratio`, any angle.
 pub fn ellipse(ratio: std::ops::Range<f64>) -> impl Strategy<Value = Ellipse> {
     (-60.0..60.0f64, -60.0..60.0f64, 8.0..30.0f64, ratio, -PI..PI).prop_map(|(x, y, a, r, t)| {
-        Ellipse { centre_mm: [x, y], semi_major_mm: a, semi_minor_mm: a * r, angle_rad: t }.canonical()
+        Ellipse {
+            centre_mm: [x, y],
+            semi_major_mm: a,
+            semi_minor_mm: a * r,
+            angle_rad: t,
+        }
+        .canonical()
     })
 }
 
@@ -118,6 +133,21 @@ pub fn degenerate_2d(n: usize, at: [f64; 2], dir: f64) -> Vec<(&'static str, Vec
     let (s, c) = dir.sin_cos();
     vec![
         ("coincident", vec![at; n]),
-        ("collinear", (0..n).map(|i| [at[0] + c * i as f64 * 1.5, at[1] + s * i as f64 * 1.5]).collect()),
+        (
+            "collinear",
+            (0..n)
+                .map(|i| [at[0] + c * i as f64 * 1.5, at[1] + s * i as f64 * 1.5])
+                .collect(),
+        ),
     ]
+}
+
+/// The proptest case count for a suite: `default` (kept moderate so that the whole suite runs
+/// in seconds in debug builds), or `MOUTHPOSE_PROPTEST_CASES` from the environment for a
+/// deeper run (e.g. `MOUTHPOSE_PROPTEST_CASES=5000 cargo test --release -p mouthpose-tests`).
+pub fn cases(default: u32) -> u32 {
+    std::env::var("MOUTHPOSE_PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }

@@ -18,6 +18,8 @@
 //! - [`tolerance`]: every tolerance the suites use, in one table, with the reason for each.
 //! - [`gen`]: proptest strategies for bounded, realistic inputs and for edge cases.
 #![deny(unsafe_code)]
+// Per-axis loops over several parallel arrays read better indexed than zipped.
+#![allow(clippy::needless_range_loop)]
 #![warn(missing_docs)]
 
 pub mod camera;
@@ -26,8 +28,8 @@ pub mod ellipse;
 pub mod error;
 pub mod gen;
 mod lm;
-pub mod pose;
 pub mod plane;
+pub mod pose;
 pub mod quadric;
 pub mod tolerance;
 pub mod voxel;

@@ -34,7 +34,11 @@ pub(crate) fn minimise(
         let g = j.transpose() * &r;
         let h = j.transpose() * &j;
         if g.amax() <= 1e-300 || cost == 0.0 {
-            return Some(LmOutcome { params: x, cost, converged: true });
+            return Some(LmOutcome {
+                params: x,
+                cost,
+                converged: true,
+            });
         }
         let max_diag = h.diagonal().amax().max(1e-300);
         let mut accepted = None;
@@ -59,7 +63,11 @@ pub(crate) fn minimise(
         }
         let Some((xn, rn, jn, cn, step)) = accepted else {
             // No damping lowers the cost: a minimum to f64 precision.
-            return Some(LmOutcome { params: x, cost, converged: true });
+            return Some(LmOutcome {
+                params: x,
+                cost,
+                converged: true,
+            });
         };
         let small_gain = cost - cn <= 1e-15 * cost;
         let small_step = step.norm() <= 1e-13 * (1.0 + xn.norm());
@@ -68,10 +76,18 @@ pub(crate) fn minimise(
         j = jn;
         cost = cn;
         if small_gain || small_step {
-            return Some(LmOutcome { params: x, cost, converged: true });
+            return Some(LmOutcome {
+                params: x,
+                cost,
+                converged: true,
+            });
         }
     }
-    Some(LmOutcome { params: x, cost, converged: false })
+    Some(LmOutcome {
+        params: x,
+        cost,
+        converged: false,
+    })
 }
 
 #[cfg(test)]

@@ -31,7 +31,9 @@ pub struct TlsPlane {
 impl TlsPlane {
     /// Signed orthogonal distance of `p` to the plane (positive on the normal's side).
     pub fn signed_distance(&self, p: [f64; 3]) -> f64 {
-        (0..3).map(|a| (p[a] - self.centroid_mm[a]) * self.normal[a]).sum()
+        (0..3)
+            .map(|a| (p[a] - self.centroid_mm[a]) * self.normal[a])
+            .sum()
     }
 }
 
@@ -53,13 +55,17 @@ pub fn centroid<const D: usize>(points: &[[f64; D]]) -> [f64; D] {
 /// when the second one vanishes relative to the first.
 pub fn fit_tls(points: &[[f64; 3]]) -> Result<TlsPlane, RefError> {
     if points.len() < 3 {
-        return Err(RefError::TooFewPoints { needed: 3, got: points.len() });
+        return Err(RefError::TooFewPoints {
+            needed: 3,
+            got: points.len(),
+        });
     }
     check_finite(points)?;
     let c = centroid(points);
     let n = points.len();
     let m = DMatrix::from_fn(n, 3, |i, j| points[i][j] - c[j]);
-    let svd = nalgebra::SVD::try_new(m, false, true, f64::EPSILON, SVD_MAX_ITER).ok_or(RefError::NotConverged)?;
+    let svd = nalgebra::SVD::try_new(m, false, true, f64::EPSILON, SVD_MAX_ITER)
+        .ok_or(RefError::NotConverged)?;
     let s = &svd.singular_values;
     let v_t = svd.v_t.as_ref().expect("v_t requested");
     let scale = c.iter().map(|v| v.abs()).fold(1.0, f64::max) * (n as f64).sqrt();
@@ -109,7 +115,10 @@ impl ZPlane {
 /// Least-squares `z = a x + b y + c` through at least 3 points whose (x, y) are not collinear.
 pub fn fit_z_regression(points: &[[f64; 3]]) -> Result<ZPlane, RefError> {
     if points.len() < 3 {
-        return Err(RefError::TooFewPoints { needed: 3, got: points.len() });
+        return Err(RefError::TooFewPoints {
+            needed: 3,
+            got: points.len(),
+        });
     }
     check_finite(points)?;
     let c = centroid(points);
@@ -117,7 +126,8 @@ pub fn fit_z_regression(points: &[[f64; 3]]) -> Result<ZPlane, RefError> {
     // Centred: z - zc = a (x - xc) + b (y - yc); then c = zc - a xc - b yc.
     let a = DMatrix::from_fn(n, 2, |i, j| points[i][j] - c[j]);
     let rhs = DVector::from_fn(n, |i, _| points[i][2] - c[2]);
-    let svd = nalgebra::SVD::try_new(a, true, true, f64::EPSILON, SVD_MAX_ITER).ok_or(RefError::NotConverged)?;
+    let svd = nalgebra::SVD::try_new(a, true, true, f64::EPSILON, SVD_MAX_ITER)
+        .ok_or(RefError::NotConverged)?;
     let s = &svd.singular_values;
     let scale = c[0].abs().max(c[1].abs()).max(1.0) * (n as f64).sqrt();
     if s[0] <= DEGENERACY_RATIO * scale * 1e-3 {
@@ -128,7 +138,11 @@ pub fn fit_z_regression(points: &[[f64; 3]]) -> Result<ZPlane, RefError> {
     }
     let sol = svd.solve(&rhs, 0.0).map_err(|_| RefError::Singular)?;
     let (pa, pb) = (sol[0], sol[1]);
-    Ok(ZPlane { a: pa, b: pb, c: c[2] - pa * c[0] - pb * c[1] })
+    Ok(ZPlane {
+        a: pa,
+        b: pb,
+        c: c[2] - pa * c[0] - pb * c[1],
+    })
 }
 
 #[cfg(test)]
@@ -137,21 +151,33 @@ mod tests {
 
     fn grid_on_plane(n: [f64; 3], c: [f64; 3]) -> Vec<[f64; 3]> {
         // Two in-plane directions from the normal.
-        let t = if n[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+        let t = if n[0].abs() < 0.9 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
         let u = cross(n, t);
         let w = cross(n, u);
         let mut pts = Vec::new();
         for i in -5..=5 {
             for j in -4..=4 {
                 let (s, r) = (i as f64 * 1.7, j as f64 * 2.3);
-                pts.push([c[0] + s * u[0] + r * w[0], c[1] + s * u[1] + r * w[1], c[2] + s * u[2] + r * w[2]]);
+                pts.push([
+                    c[0] + s * u[0] + r * w[0],
+                    c[1] + s * u[1] + r * w[1],
+                    c[2] + s * u[2] + r * w[2],
+                ]);
             }
         }
         pts
     }
 
     fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
     }
 
     #[test]
@@ -170,7 +196,9 @@ mod tests {
     #[test]
     fn tls_of_a_vertical_plane_is_not_a_regression() {
         // The plane x = 5: TLS finds it; the z regression cannot (x, y collinear in projection).
-        let pts: Vec<[f64; 3]> = (0..20).map(|i| [5.0, (i % 5) as f64, 300.0 + (i / 5) as f64]).collect();
+        let pts: Vec<[f64; 3]> = (0..20)
+            .map(|i| [5.0, (i % 5) as f64, 300.0 + (i / 5) as f64])
+            .collect();
         let p = fit_tls(&pts).unwrap();
         assert!((p.normal[0].abs() - 1.0).abs() < 1e-12);
         assert_eq!(fit_z_regression(&pts), Err(RefError::Collinear));
@@ -185,7 +213,9 @@ mod tests {
             })
             .collect();
         let z = fit_z_regression(&pts).unwrap();
-        assert!((z.a - 0.25).abs() < 1e-12 && (z.b + 0.5).abs() < 1e-12 && (z.c - 400.0).abs() < 1e-10);
+        assert!(
+            (z.a - 0.25).abs() < 1e-12 && (z.b + 0.5).abs() < 1e-12 && (z.c - 400.0).abs() < 1e-10
+        );
         let n = z.normal();
         assert!(n[2] < 0.0 && (n.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-15);
     }
@@ -193,7 +223,13 @@ mod tests {
     #[test]
     fn regression_matches_the_normal_equations_on_noisy_data() {
         // Closed form of A^T A x = A^T b for a small fixed set, solved by hand (Cramer).
-        let pts = [[0.0, 0.0, 1.0], [1.0, 0.0, 2.0], [0.0, 1.0, 2.5], [1.0, 1.0, 4.0], [2.0, 1.0, 4.5]];
+        let pts = [
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 2.0],
+            [0.0, 1.0, 2.5],
+            [1.0, 1.0, 4.0],
+            [2.0, 1.0, 4.5],
+        ];
         let z = fit_z_regression(&pts).unwrap();
         let mut ata = [[0.0f64; 3]; 3];
         let mut atb = [0.0f64; 3];
@@ -207,7 +243,8 @@ mod tests {
             }
         }
         let det3 = |m: [[f64; 3]; 3]| {
-            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
                 + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
         };
         let d = det3(ata);
@@ -220,16 +257,31 @@ mod tests {
                 det3(m) / d
             })
             .collect();
-        assert!((z.a - sol[0]).abs() < 1e-12 && (z.b - sol[1]).abs() < 1e-12 && (z.c - sol[2]).abs() < 1e-12);
+        assert!(
+            (z.a - sol[0]).abs() < 1e-12
+                && (z.b - sol[1]).abs() < 1e-12
+                && (z.c - sol[2]).abs() < 1e-12
+        );
     }
 
     #[test]
     fn degenerate_inputs_are_typed_errors() {
-        assert_eq!(fit_tls(&[[0.0; 3], [1.0; 3]]), Err(RefError::TooFewPoints { needed: 3, got: 2 }));
+        assert_eq!(
+            fit_tls(&[[0.0; 3], [1.0; 3]]),
+            Err(RefError::TooFewPoints { needed: 3, got: 2 })
+        );
         assert_eq!(fit_tls(&[[300.0; 3]; 10]), Err(RefError::Coincident));
-        let line: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, 2.0 * i as f64, 300.0 - i as f64]).collect();
+        let line: Vec<[f64; 3]> = (0..10)
+            .map(|i| [i as f64, 2.0 * i as f64, 300.0 - i as f64])
+            .collect();
         assert_eq!(fit_tls(&line), Err(RefError::Collinear));
-        assert_eq!(fit_tls(&[[0.0; 3], [1.0, 0.0, 0.0], [f64::NAN, 1.0, 0.0]]), Err(RefError::NonFinite));
-        assert_eq!(fit_z_regression(&[[2.0, 3.0, 300.0]; 5]), Err(RefError::Coincident));
+        assert_eq!(
+            fit_tls(&[[0.0; 3], [1.0, 0.0, 0.0], [f64::NAN, 1.0, 0.0]]),
+            Err(RefError::NonFinite)
+        );
+        assert_eq!(
+            fit_z_regression(&[[2.0, 3.0, 300.0]; 5]),
+            Err(RefError::Coincident)
+        );
     }
 }

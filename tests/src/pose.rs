@@ -31,7 +31,8 @@ pub fn transpose(a: &Mat3) -> Mat3 {
 
 /// Determinant.
 pub fn det(m: &Mat3) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
@@ -78,7 +79,10 @@ pub struct EulerZyx {
 
 /// `Rz(theta) Ry(phi) Rx(omega)`.
 pub fn rotation_from_euler(e: EulerZyx) -> Mat3 {
-    mul(&rot_z(e.theta_rad), &mul(&rot_y(e.phi_rad), &rot_x(e.omega_rad)))
+    mul(
+        &rot_z(e.theta_rad),
+        &mul(&rot_y(e.phi_rad), &rot_x(e.omega_rad)),
+    )
 }
 
 /// The Euler ZYX angles of a rotation matrix. `phi = atan2(-r20, hypot(r00, r10))` stays
@@ -88,10 +92,18 @@ pub fn euler_from_rotation(r: &Mat3) -> EulerZyx {
     let cp = r[0][0].hypot(r[1][0]);
     let phi = (-r[2][0]).atan2(cp);
     if cp > 1e-12 {
-        EulerZyx { theta_rad: r[1][0].atan2(r[0][0]), phi_rad: phi, omega_rad: r[2][1].atan2(r[2][2]) }
+        EulerZyx {
+            theta_rad: r[1][0].atan2(r[0][0]),
+            phi_rad: phi,
+            omega_rad: r[2][1].atan2(r[2][2]),
+        }
     } else {
         // phi = +-pi/2: R = [[0, +-sin(omega -+ theta), ..], [0, cos(omega -+ theta), ..], ..].
-        EulerZyx { theta_rad: 0.0, phi_rad: phi, omega_rad: (-r[2][0] * r[0][1]).atan2(r[1][1]) }
+        EulerZyx {
+            theta_rad: 0.0,
+            phi_rad: phi,
+            omega_rad: (-r[2][0] * r[0][1]).atan2(r[1][1]),
+        }
     }
 }
 
@@ -102,7 +114,11 @@ pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Cross product.
 pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// Euclidean norm.
@@ -147,18 +163,38 @@ mod tests {
     #[test]
     fn composition_order_is_z_then_y_then_x_applied_right_to_left() {
         // R e_x with theta = 90 deg, phi = 0: e_y. With phi = -90 deg, theta = 0: Ry(-90) e_x = +e_z.
-        let r = rotation_from_euler(EulerZyx { theta_rad: FRAC_PI_2, phi_rad: 0.0, omega_rad: 0.7 });
+        let r = rotation_from_euler(EulerZyx {
+            theta_rad: FRAC_PI_2,
+            phi_rad: 0.0,
+            omega_rad: 0.7,
+        });
         assert!((column(&r, 0)[1] - 1.0).abs() < 1e-15);
-        let r = rotation_from_euler(EulerZyx { theta_rad: 0.0, phi_rad: -FRAC_PI_2, omega_rad: 0.0 });
+        let r = rotation_from_euler(EulerZyx {
+            theta_rad: 0.0,
+            phi_rad: -FRAC_PI_2,
+            omega_rad: 0.0,
+        });
         assert!((column(&r, 0)[2] - 1.0).abs() < 1e-15);
     }
 
     #[test]
     fn euler_round_trip_including_gimbal_lock() {
         for e in [
-            EulerZyx { theta_rad: 0.3, phi_rad: -0.4, omega_rad: 2.5 },
-            EulerZyx { theta_rad: -3.0, phi_rad: 1.2, omega_rad: -0.1 },
-            EulerZyx { theta_rad: 0.0, phi_rad: 0.0, omega_rad: 0.0 },
+            EulerZyx {
+                theta_rad: 0.3,
+                phi_rad: -0.4,
+                omega_rad: 2.5,
+            },
+            EulerZyx {
+                theta_rad: -3.0,
+                phi_rad: 1.2,
+                omega_rad: -0.1,
+            },
+            EulerZyx {
+                theta_rad: 0.0,
+                phi_rad: 0.0,
+                omega_rad: 0.0,
+            },
         ] {
             let back = euler_from_rotation(&rotation_from_euler(e));
             assert!((back.theta_rad - e.theta_rad).abs() < 1e-12);
@@ -166,7 +202,11 @@ mod tests {
             assert!((back.omega_rad - e.omega_rad).abs() < 1e-12);
         }
         for phi in [FRAC_PI_2, -FRAC_PI_2] {
-            let r = rotation_from_euler(EulerZyx { theta_rad: 0.4, phi_rad: phi, omega_rad: -0.9 });
+            let r = rotation_from_euler(EulerZyx {
+                theta_rad: 0.4,
+                phi_rad: phi,
+                omega_rad: -0.9,
+            });
             let back = euler_from_rotation(&r);
             assert!((back.phi_rad - phi).abs() < 1e-7);
             assert!(close(&rotation_from_euler(back), &r, 1e-12));
@@ -175,7 +215,11 @@ mod tests {
 
     #[test]
     fn rotations_are_orthonormal_with_det_one() {
-        let r = rotation_from_euler(EulerZyx { theta_rad: 1.0, phi_rad: 0.5, omega_rad: -2.0 });
+        let r = rotation_from_euler(EulerZyx {
+            theta_rad: 1.0,
+            phi_rad: 0.5,
+            omega_rad: -2.0,
+        });
         assert!(orthonormality_error(&r) < 1e-15);
         assert!((det(&r) - 1.0).abs() < 1e-15);
         assert!(orthonormality_error(&[[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) > 1.0);
@@ -190,6 +234,8 @@ mod tests {
         // Tiny angles keep their digits: acos(cos(1e-9)) would give 0 or 2.1e-8.
         let t = 1e-9f64;
         assert!((angle_between([1.0, 0.0, 0.0], [t.cos(), t.sin(), 0.0]) - t).abs() < 1e-20);
-        assert!((angle_between_lines([0.0, 0.0, 1.0], [0.0, 0.1, -1.0]) - 0.1f64.atan()).abs() < 1e-15);
+        assert!(
+            (angle_between_lines([0.0, 0.0, 1.0], [0.0, 0.1, -1.0]) - 0.1f64.atan()).abs() < 1e-15
+        );
     }
 }

@@ -58,12 +58,20 @@ pub fn uncentre(d: [f64; 6], mx: f64, my: f64) -> [f64; 6] {
 pub fn fit(points: &[[f64; 3]]) -> Result<QuadricFit, RefError> {
     let n = points.len();
     if n < N_COEFFS {
-        return Err(RefError::TooFewPoints { needed: N_COEFFS, got: n });
+        return Err(RefError::TooFewPoints {
+            needed: N_COEFFS,
+            got: n,
+        });
     }
     check_finite(points)?;
     let c = centroid(points);
     let (mx, my) = (c[0], c[1]);
-    let s = (points.iter().map(|p| (p[0] - mx).powi(2) + (p[1] - my).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let s = (points
+        .iter()
+        .map(|p| (p[0] - mx).powi(2) + (p[1] - my).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
     if s <= 1e-12 * mx.abs().max(my.abs()).max(1.0) {
         return Err(RefError::Coincident);
     }
@@ -73,13 +81,21 @@ pub fn fit(points: &[[f64; 3]]) -> Result<QuadricFit, RefError> {
     };
     let a = DMatrix::from_fn(n, N_COEFFS, |i, j| row(&points[i])[j]);
     let b = DVector::from_fn(n, |i, _| points[i][2]);
-    let svd = nalgebra::SVD::try_new(a, true, true, f64::EPSILON, 10_000).ok_or(RefError::NotConverged)?;
+    let svd = nalgebra::SVD::try_new(a, true, true, f64::EPSILON, 10_000)
+        .ok_or(RefError::NotConverged)?;
     let sv = &svd.singular_values;
     if sv[N_COEFFS - 1] <= DEGENERACY_RATIO * sv[0] {
         return Err(RefError::Singular);
     }
     let e = svd.solve(&b, 0.0).map_err(|_| RefError::Singular)?;
-    let centred_coeffs = [e[0], e[1] / s, e[2] / s, e[3] / (s * s), e[4] / (s * s), e[5] / (s * s)];
+    let centred_coeffs = [
+        e[0],
+        e[1] / s,
+        e[2] / s,
+        e[3] / (s * s),
+        e[4] / (s * s),
+        e[5] / (s * s),
+    ];
     let mut fit = QuadricFit {
         coeffs: uncentre(centred_coeffs, mx, my),
         centred_coeffs,
@@ -138,10 +154,17 @@ mod tests {
             ]
         };
         for k in 0..6 {
-            assert!((f.centred_coeffs[k] - d_expected[k]).abs() < 1e-9 * d_expected[k].abs().max(1.0), "{k}");
+            assert!(
+                (f.centred_coeffs[k] - d_expected[k]).abs() < 1e-9 * d_expected[k].abs().max(1.0),
+                "{k}"
+            );
         }
         for k in 0..6 {
-            assert!((f.coeffs[k] - c[k]).abs() < 1e-7 * c[k].abs().max(1.0), "{k}: {:?}", f.coeffs);
+            assert!(
+                (f.coeffs[k] - c[k]).abs() < 1e-7 * c[k].abs().max(1.0),
+                "{k}: {:?}",
+                f.coeffs
+            );
         }
         assert!(f.rmse_mm < 1e-9 && f.mae_mm < 1e-9);
         assert!((f.r_squared.unwrap() - 1.0).abs() < 1e-12);
@@ -160,7 +183,11 @@ mod tests {
         let w = DVector::from_fn(base.len(), |i, _| ((i * 7919) % 13) as f64 - 6.0);
         let q = a.clone().qr().q();
         let r = &w - &q * (q.transpose() * &w);
-        let pts: Vec<[f64; 3]> = base.iter().zip(r.iter()).map(|(p, ri)| [p[0], p[1], 5.0 + ri]).collect();
+        let pts: Vec<[f64; 3]> = base
+            .iter()
+            .zip(r.iter())
+            .map(|(p, ri)| [p[0], p[1], 5.0 + ri])
+            .collect();
         let f = fit(&pts).unwrap();
         let n = pts.len() as f64;
         let rmse = (r.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
@@ -179,10 +206,15 @@ mod tests {
 
     #[test]
     fn degenerate_inputs_are_typed_errors() {
-        assert_eq!(fit(&[[0.0; 3]; 5]), Err(RefError::TooFewPoints { needed: 6, got: 5 }));
+        assert_eq!(
+            fit(&[[0.0; 3]; 5]),
+            Err(RefError::TooFewPoints { needed: 6, got: 5 })
+        );
         assert_eq!(fit(&[[1.0, 2.0, 3.0]; 8]), Err(RefError::Coincident));
         // All (x, y) on one line: x^2, xy, y^2, x, y, 1 are dependent.
-        let line: Vec<[f64; 3]> = (0..12).map(|i| [i as f64, 2.0 * i as f64 + 1.0, 300.0 + (i * i) as f64]).collect();
+        let line: Vec<[f64; 3]> = (0..12)
+            .map(|i| [i as f64, 2.0 * i as f64 + 1.0, 300.0 + (i * i) as f64])
+            .collect();
         assert_eq!(fit(&line), Err(RefError::Singular));
         // All (x, y) on one circle: x^2 + y^2 = r^2 makes the columns dependent.
         let ring: Vec<[f64; 3]> = (0..12)

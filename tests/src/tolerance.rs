@@ -50,3 +50,179 @@ pub const DEPROJECT_REL: f64 = 1e-6;
 /// Absolute floor of the deprojection tolerance, mm: coordinates at the principal point are
 /// exactly 0 in both implementations; the floor only absorbs subnormal noise.
 pub const DEPROJECT_MM: f64 = 1e-12;
+
+/// Davis-Kahan factor for plane normals, in units of `f32::EPSILON`.
+///
+/// The kernel forms the centred covariance in `f32` and solves a 3x3 symmetric eigenproblem
+/// in `f32`; both perturb the matrix by `E` with `|E| ~ k eps lambda_max` (k: a few roundings
+/// per entry and per Jacobi sweep). By the Davis-Kahan sin-theta theorem the normal then turns
+/// by at most `|E| / gap`, `gap` = the distance of the smallest eigenvalue from the next. The
+/// bound used is `PLANE_NORMAL_EPS * eps * lambda_max / gap` rad, i.e. k = 64, a generous
+/// count that is still below 1e-5 rad for a well-spread patch (gap ~ lambda_max).
+pub const PLANE_NORMAL_EPS: f64 = 64.0;
+
+/// Fixed floor of the plane-normal tolerance, rad: the kernel returns a unit vector rounded to
+/// `f32` (<= eps/2 per component), so agreement better than ~1e-7 rad cannot be expected.
+pub const PLANE_NORMAL_FLOOR_RAD: f64 = 4.0 * f32::EPSILON as f64;
+
+/// The plane-normal tolerance, rad, for covariance eigenvalues `l_max` and `gap` (see
+/// [`PLANE_NORMAL_EPS`]).
+pub fn plane_normal_rad(l_max: f64, gap: f64) -> f64 {
+    PLANE_NORMAL_FLOOR_RAD + PLANE_NORMAL_EPS * f64::from(f32::EPSILON) * l_max / gap
+}
+
+/// Tolerance of the plane's point (the centroid), mm.
+///
+/// The kernel sums offsets from the first point in `f32`: `n` offsets of at most the cloud's
+/// extent `E` (<= 100 mm here) err by <= `n eps E / 2` on the sum, `eps E / 2 ~ 6e-6 mm` on
+/// the mean per point in the worst case; random rounding grows like `sqrt(n)`. With
+/// n <= 2000 the worst case is 1.2e-2 mm, the realistic one ~3e-4 mm; the adding back of the
+/// first point costs 1.53e-5 mm. 1e-3 mm is the realistic bound with a 3x margin.
+pub const PLANE_CENTROID_MM: f64 = 1e-3;
+
+/// Relative tolerance of the RMS orthogonal distance, checked on its square (the smallest
+/// covariance eigenvalue): an eigenvalue error of `k eps lambda_max` (see
+/// [`PLANE_NORMAL_EPS`]) is the only attainable accuracy; the square root would amplify it
+/// without bound at zero noise.
+pub fn plane_rms_sq_mm2(l_max: f64) -> f64 {
+    PLANE_NORMAL_EPS * f64::from(f32::EPSILON) * l_max
+}
+
+/// Regression-plane normal tolerance factor: the 2x2 normal equations of `z = a x + b y + c`
+/// are solved in `f32` by Cramer's rule, so the slopes err by ~`k eps cond` with `cond` the
+/// condition number of the (x, y) covariance. The bound is
+/// `PLANE_NORMAL_FLOOR_RAD + REGRESSION_EPS * eps * cond * (1 + |a| + |b|)` rad, k = 64 as for
+/// the TLS normal.
+pub const REGRESSION_EPS: f64 = 64.0;
+
+/// The regression-normal tolerance, rad (see [`REGRESSION_EPS`]).
+pub fn regression_normal_rad(cond_xy: f64, slope_sum: f64) -> f64 {
+    PLANE_NORMAL_FLOOR_RAD + REGRESSION_EPS * f64::from(f32::EPSILON) * cond_xy * (1.0 + slope_sum)
+}
+
+/// Quadric height tolerance factor, in units of `f32::EPSILON * kappa^2 * w_rms`.
+///
+/// The kernel solves the 6x6 normal equations of the scaled design `[1, u, v, u^2, uv, v^2]`
+/// in `f32` (Cholesky). Forming and solving normal equations perturbs the solution by about
+/// `eps kappa^2` relative, `kappa` the condition number of the design matrix it works with
+/// (its documented scaling: `u`, `v` about the frame origin over their RMS radius), and the
+/// right-hand side is on the scale of the heights `w`. So fitted heights may differ from the
+/// `f64` solution by `~ eps kappa^2 w_rms`; 16 allows for the dozen roundings per entry.
+pub const QUADRIC_EPS: f64 = 16.0;
+
+/// Floor of the quadric height tolerance, mm: one rounding of a coordinate at 500 mm
+/// (1.53e-5 mm) as it is moved into the local frame, twice, with margin.
+pub const QUADRIC_FLOOR_MM: f64 = 1e-4;
+
+/// The quadric height tolerance, mm, for design condition number `kappa` and RMS height
+/// `w_rms` (see [`QUADRIC_EPS`]).
+pub fn quadric_height_mm(kappa: f64, w_rms: f64) -> f64 {
+    QUADRIC_FLOOR_MM + QUADRIC_EPS * f64::from(f32::EPSILON) * kappa * kappa * w_rms
+}
+
+/// Relative tolerance of the `f32` metric sums (RMSE, MAE, SS): a sum of `n <= 2000`
+/// non-negative terms errs by <= `n eps / 2` relative in the worst case, ~`sqrt(n) eps` in
+/// practice (5e-6); 1e-4 covers the worst case of 1.2e-4 for the largest clouds nearly.
+pub const METRIC_SUM_REL: f64 = 1e-4;
+
+/// Relative slack on the geometric cost for 2D fits: the kernel's refined circle/ellipse may
+/// cost at most this fraction more than the `f64` optimum (plus [`FIT2D_RESIDUAL_MM`]).
+///
+/// An `f32` Levenberg-Marquardt cannot see a cost decrease much below `n` residuals times
+/// their rounding, and a sensible stopping rule ends the iteration when an accepted step
+/// gains less than ~1e-6 of the cost. 1e-5 allows ten such final steps' worth.
+pub const FIT2D_COST_REL: f64 = 1e-5;
+
+/// Per-point absolute slack on the geometric cost, as an RMS residual error, mm.
+///
+/// A residual `|p - c| - r` evaluated in `f32` at coordinates up to ~200 mm errs by ~1e-5 mm;
+/// with noise-free points the optimum cost is ~0 and only this term remains. 1e-4 mm is 10x.
+pub const FIT2D_RESIDUAL_MM: f64 = 1e-4;
+
+/// Accuracy of the kernel's ellipse foot-point distance, relative to the semi-major axis, as
+/// the kernel documents it ("within 1e-5 of the semi-major axis", points up to twice the
+/// semi-major axis from the centre, aspect ratios up to 5). The kernel minimises a cost built
+/// from these distances, so its optimum may move by that much per residual.
+pub const ELLIPSE_FOOT_REL: f64 = 1e-5;
+
+/// Floor of every 2D parameter tolerance (mm for centres and axes, rad for the angle): the
+/// `f32` rounding of a result near 200 mm is 1.53e-5 mm; 1e-4 is a 6x margin.
+pub const FIT2D_PARAM_FLOOR: f64 = 1e-4;
+
+/// Allowed excess of the kernel's geometric cost over the `f64` optimum `cost_opt` for `n`
+/// points, with a per-point residual slack `residual_mm`: `FIT2D_COST_REL * cost_opt +
+/// n * residual_mm^2`.
+pub fn fit2d_cost_slack(n: usize, cost_opt: f64, residual_mm: f64) -> f64 {
+    FIT2D_COST_REL * cost_opt + n as f64 * residual_mm * residual_mm
+}
+
+/// Per-parameter tolerances implied by a cost slack: near the optimum
+/// `cost(p + d) - cost(p) ~ d^T H d` (`H = J^T J`), so a cost within `slack` of the optimum
+/// keeps parameter `k` within `sqrt(slack * (H^-1)_kk)`. Doubled for the curvature of the
+/// cost beyond second order, plus [`FIT2D_PARAM_FLOOR`]. An unidentifiable parameter (singular
+/// `H`) gets an infinite tolerance: it is not tested, the cost is.
+pub fn fit2d_param_tolerances(h: &nalgebra::DMatrix<f64>, slack: f64) -> Vec<f64> {
+    match h.clone().try_inverse() {
+        Some(inv) => (0..h.nrows())
+            .map(|k| 2.0 * (slack * inv[(k, k)].max(0.0)).sqrt() + FIT2D_PARAM_FLOOR)
+            .collect(),
+        None => vec![f64::INFINITY; h.nrows()],
+    }
+}
+
+/// RMS geometric distance of a noise-free shape's points to an algebraic fit (Kasa, Hyper,
+/// direct, the paper's conic), relative to the shape's size. Algebraic fits are exact on exact
+/// points; in `f32` they solve moment systems up to fourth order on centred, scaled points,
+/// whose condition number on a half arc reaches ~1e3: `eps * 1e3 ~ 1e-4`.
+pub const ALGEBRAIC_EXACT_REL: f64 = 1e-4;
+
+/// Relative tolerance of the reported RMS residual against the reference's evaluation of the
+/// same (kernel) shape, plus [`FIT2D_RESIDUAL_MM`] absolute: the kernel accumulates the RMS in
+/// `f32` over <= 400 points (see [`METRIC_SUM_REL`]).
+pub const FIT2D_RMS_REL: f64 = METRIC_SUM_REL;
+
+/// Rotation-matrix entry tolerance in units of `f32::EPSILON` for matrices built from angles
+/// (`Rz Ry Rx` in `f32`): `sinf`/`cosf` are within 1 ulp, each entry is a product of up to
+/// three of them plus one sum, so <= ~5 roundings of eps/2 on values <= 1; 8 eps is a margin
+/// of ~3.
+pub const ROTATION_EPS: f64 = 8.0;
+
+/// Tolerance of an orthonormality or determinant check on an `f32` rotation, in units of
+/// `f32::EPSILON`: a Gram-Schmidt frame in `f32` (normalise, project, normalise, cross) leaves
+/// `R^T R - I` at a few eps per entry; 16 eps.
+pub const ORTHONORMAL_EPS: f64 = 16.0;
+
+/// Euler-angle round-trip factor: angles recovered by `atan2`/`asin` from `f32` entries with
+/// errors of ~eps lose `eps / cos(phi)` near gimbal lock (the `theta`, `omega` atan2 arguments
+/// scale with `cos(phi)`, and `d asin(x)/dx = 1/cos(phi)`). The bound is
+/// `EULER_EPS * eps / cos(phi)` rad, tested for `|phi| <= pi/2 - 0.05`.
+pub const EULER_EPS: f64 = 16.0;
+
+/// Matrix round trip `R -> Euler ZYX -> R` in `f32`, max entry error, valid for every `phi`
+/// including gimbal lock. An `asin`-based `phi` has infinite slope at +-pi/2 and loses half
+/// the digits there: `sqrt(2 eps) = 4.9e-4`; 2 sqrt(eps) = 6.9e-4 is that worst case with
+/// margin. Anything larger means part of the rotation was dropped.
+pub const EULER_MATRIX_ROUND_TRIP: f64 = 6.9e-4;
+
+/// Angle between two unit-ish vectors by `atan2(|a x b|, a . b)` in `f32`, rad: the cross and
+/// dot products carry absolute errors of ~2 eps, which the atan2 turns into <= ~2 eps of
+/// angle; 8 eps.
+pub const ANGLE_EPS: f64 = 8.0;
+
+/// `f32` ulp at 512 mm, the largest coordinate magnitude the pose tests use: one rounding of a
+/// point (half this) perturbs a 5 mm edge direction by up to 3e-6 rad.
+pub const ULP_512_MM: f64 = 6.103515625e-5;
+
+/// Tolerance of one quadric coefficient, weighted by the RMS radius `s` to its degree
+/// (`|dc_k| s^deg`, the height change it makes at the edge of the data), mm: the height
+/// tolerance times `kappa`, because a coefficient error along the design's weakest direction
+/// changes the heights `kappa` times less than it changes the coefficients.
+pub fn quadric_coeff_mm(kappa: f64, w_rms: f64) -> f64 {
+    kappa * quadric_height_mm(kappa, w_rms)
+}
+
+/// Length error of a unit vector the kernel returns, in units of `f32::EPSILON`. An explicit
+/// `f32` normalisation leaves `| |n| - 1 |` at <= ~2 eps, but eigenvectors of an iterative
+/// symmetric solver are products of plane rotations, each of which may add ~1 eps of length
+/// drift, and a 3x3 Jacobi solve applies a dozen or so: 16 eps.
+pub const UNIT_NORM_EPS: f64 = 16.0;

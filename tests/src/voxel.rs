@@ -27,13 +27,19 @@ pub struct RefVoxel {
 /// Per-axis minimum of a cloud (`None` for an empty cloud).
 pub fn min_bound(points: &[[f64; 3]]) -> Option<[f64; 3]> {
     let first = *points.first()?;
-    Some(points.iter().fold(first, |m, p| [m[0].min(p[0]), m[1].min(p[1]), m[2].min(p[2])]))
+    Some(points.iter().fold(first, |m, p| {
+        [m[0].min(p[0]), m[1].min(p[1]), m[2].min(p[2])]
+    }))
 }
 
 /// Open3D's grid anchor: `min_bound - voxel/2` on every axis.
 pub fn open3d_anchor(min_bound_mm: [f64; 3], voxel_mm: f64) -> [f64; 3] {
     let h = voxel_mm / 2.0;
-    [min_bound_mm[0] - h, min_bound_mm[1] - h, min_bound_mm[2] - h]
+    [
+        min_bound_mm[0] - h,
+        min_bound_mm[1] - h,
+        min_bound_mm[2] - h,
+    ]
 }
 
 /// The fractional voxel coordinate `(p - anchor) / voxel` (Open3D's `ref_coord`).
@@ -64,13 +70,22 @@ pub fn boundary_distance(p_mm: [f64; 3], anchor_mm: [f64; 3], voxel_mm: f64) -> 
 ///
 /// `voxel_mm` must be positive and finite; non-finite points are skipped (Open3D would
 /// produce garbage indices for them; the kernel counts them separately).
-pub fn down_sample_anchored(points: &[[f64; 3]], voxel_mm: f64, anchor_mm: [f64; 3]) -> Vec<RefVoxel> {
-    assert!(voxel_mm > 0.0 && voxel_mm.is_finite(), "voxel size must be > 0");
+pub fn down_sample_anchored(
+    points: &[[f64; 3]],
+    voxel_mm: f64,
+    anchor_mm: [f64; 3],
+) -> Vec<RefVoxel> {
+    assert!(
+        voxel_mm > 0.0 && voxel_mm.is_finite(),
+        "voxel size must be > 0"
+    );
     let mut acc: HashMap<Index3, ([f64; 3], usize)> = HashMap::new();
     for p in points.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
-        let e = acc.entry(index_of(*p, anchor_mm, voxel_mm)).or_insert(([0.0; 3], 0));
-        for a in 0..3 {
-            e.0[a] += p[a];
+        let e = acc
+            .entry(index_of(*p, anchor_mm, voxel_mm))
+            .or_insert(([0.0; 3], 0));
+        for (s, v) in e.0.iter_mut().zip(p) {
+            *s += v;
         }
         e.1 += 1;
     }
@@ -105,7 +120,10 @@ mod tests {
 
     #[test]
     fn world_grid_floors_negative_coordinates_down() {
-        let v = down_sample_world(&[[-0.5, 0.0, 0.25], [-0.1, 0.9, 0.75], [0.0, 0.0, 0.0]], 1.0);
+        let v = down_sample_world(
+            &[[-0.5, 0.0, 0.25], [-0.1, 0.9, 0.75], [0.0, 0.0, 0.0]],
+            1.0,
+        );
         assert_eq!(v.len(), 2);
         assert_eq!(v[0].index, [-1, 0, 0]);
         assert_eq!(v[0].count, 2);
@@ -118,19 +136,34 @@ mod tests {
     fn open3d_anchor_puts_the_min_point_in_the_middle_of_voxel_zero() {
         // min bound (10, 20, 30), voxel 2: anchor (9, 19, 29). x = 10.9 is still voxel 0,
         // x = 11.0 starts voxel 1.
-        let pts = [[10.0, 20.0, 30.0], [10.9, 20.0, 30.0], [11.0, 20.0, 30.0], [13.5, 23.0, 31.0]];
+        let pts = [
+            [10.0, 20.0, 30.0],
+            [10.9, 20.0, 30.0],
+            [11.0, 20.0, 30.0],
+            [13.5, 23.0, 31.0],
+        ];
         let v = voxel_down_sample(&pts, 2.0);
         let idx: Vec<Index3> = v.iter().map(|v| v.index).collect();
         assert_eq!(idx, vec![[0, 0, 0], [1, 0, 0], [2, 2, 1]]);
         assert_eq!(v[0].count, 2);
         assert!((v[0].centroid_mm[0] - 10.45).abs() < 1e-12);
-        assert_eq!(fractional_index(pts[0], open3d_anchor([10.0, 20.0, 30.0], 2.0), 2.0), [0.5; 3]);
+        assert_eq!(
+            fractional_index(pts[0], open3d_anchor([10.0, 20.0, 30.0], 2.0), 2.0),
+            [0.5; 3]
+        );
     }
 
     #[test]
     fn counts_add_up_and_output_is_sorted() {
-        let pts: Vec<[f64; 3]> =
-            (0..1000).map(|i| [(i % 7) as f64 * 0.37, (i % 11) as f64 * 0.53, 300.0 + (i % 13) as f64]).collect();
+        let pts: Vec<[f64; 3]> = (0..1000)
+            .map(|i| {
+                [
+                    (i % 7) as f64 * 0.37,
+                    (i % 11) as f64 * 0.53,
+                    300.0 + (i % 13) as f64,
+                ]
+            })
+            .collect();
         let v = voxel_down_sample(&pts, 1.0);
         assert_eq!(v.iter().map(|v| v.count).sum::<usize>(), 1000);
         assert!(v.windows(2).all(|w| w[0].index < w[1].index));
@@ -140,7 +173,14 @@ mod tests {
     fn empty_and_non_finite_inputs() {
         assert!(voxel_down_sample(&[], 1.0).is_empty());
         let v = down_sample_world(&[[f64::NAN, 0.0, 0.0], [1.5, 1.5, 1.5]], 1.0);
-        assert_eq!(v, vec![RefVoxel { index: [1, 1, 1], centroid_mm: [1.5; 3], count: 1 }]);
+        assert_eq!(
+            v,
+            vec![RefVoxel {
+                index: [1, 1, 1],
+                centroid_mm: [1.5; 3],
+                count: 1
+            }]
+        );
     }
 
     #[test]

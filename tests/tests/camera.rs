@@ -1,5 +1,8 @@
 //! The kernel's deprojection against the `f64` pinhole reference.
 
+// Per-axis loops over several parallel arrays read better indexed than zipped.
+#![allow(clippy::needless_range_loop)]
+
 use mouthpose_kernel::camera::{deproject_row, deproject_run, Intrinsics};
 use mouthpose_tests::camera::Pinhole;
 use mouthpose_tests::tolerance::{DEPROJECT_MM, DEPROJECT_REL};
@@ -18,7 +21,15 @@ fn reference_of(k: &Intrinsics) -> Pinhole {
 /// Intrinsics of a small image (width 1-160 px keeps the rows short) with realistic focal
 /// lengths, principal points anywhere in the image, and D405 (0.1 mm) or D4xx (1 mm) units.
 fn intrinsics() -> impl Strategy<Value = Intrinsics> {
-    (1u16..=160, 1u16..=120, 300.0f32..700.0, 300.0f32..700.0, 0.0f32..1.0, 0.0f32..1.0, prop_oneof![Just(0.1f32), Just(1.0f32), 0.05f32..2.0])
+    (
+        1u16..=160,
+        1u16..=120,
+        300.0f32..700.0,
+        300.0f32..700.0,
+        0.0f32..1.0,
+        0.0f32..1.0,
+        prop_oneof![Just(0.1f32), Just(1.0f32), 0.05f32..2.0],
+    )
         .prop_map(|(w, h, fx, fy, px, py, unit)| Intrinsics {
             width: w,
             height: h,
@@ -44,7 +55,7 @@ fn close(k: f32, r: f64) -> bool {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(256), ..ProptestConfig::default() })]
 
     /// Every valid pixel is deprojected as the reference does, in column order; zero depth
     /// and zero mask are skipped, and the returned counts say so.
@@ -97,10 +108,24 @@ proptest! {
 /// A row that is all zero depth or all zero mask emits nothing.
 #[test]
 fn zero_depth_and_zero_mask_emit_nothing() {
-    let k = Intrinsics { width: 8, height: 2, fx_px: 400.0, fy_px: 400.0, ppx_px: 4.0, ppy_px: 1.0, depth_unit_mm: 0.1 };
+    let k = Intrinsics {
+        width: 8,
+        height: 2,
+        fx_px: 400.0,
+        fy_px: 400.0,
+        ppx_px: 4.0,
+        ppy_px: 1.0,
+        depth_unit_mm: 0.1,
+    };
     let mut n = 0;
-    assert_eq!(deproject_row(&k, 1, &[0; 8], &[1; 8], |_| n += 1), Ok((8, 0)));
-    assert_eq!(deproject_row(&k, 1, &[3000; 8], &[0; 8], |_| n += 1), Ok((0, 0)));
+    assert_eq!(
+        deproject_row(&k, 1, &[0; 8], &[1; 8], |_| n += 1),
+        Ok((8, 0))
+    );
+    assert_eq!(
+        deproject_row(&k, 1, &[3000; 8], &[0; 8], |_| n += 1),
+        Ok((0, 0))
+    );
     assert_eq!(deproject_run(&k, 0, 3, &[0; 5], |_| n += 1), Ok(0));
     assert_eq!(n, 0);
 }

@@ -6,6 +6,9 @@
 //! index) are removed from the generated cloud first, because `f32` and `f64` may legitimately
 //! put them on different sides of the face.
 
+// Per-axis loops over several parallel arrays read better indexed than zipped.
+#![allow(clippy::needless_range_loop)]
+
 use mouthpose_kernel::voxel::{Anchor, GridStats, Voxel, VoxelGrid, MAX_PROBES};
 use mouthpose_kernel::Error;
 use mouthpose_tests::gen::{all_to_f64, cloud, to_f64, voxel_mm};
@@ -31,13 +34,17 @@ fn grid_for(n_points: usize) -> VoxelGrid<Vec<Voxel>> {
 }
 
 fn min_bound_f32(pts: &[[f32; 3]]) -> [f32; 3] {
-    pts.iter().fold([f32::INFINITY; 3], |m, p| [m[0].min(p[0]), m[1].min(p[1]), m[2].min(p[2])])
+    pts.iter().fold([f32::INFINITY; 3], |m, p| {
+        [m[0].min(p[0]), m[1].min(p[1]), m[2].min(p[2])]
+    })
 }
 
 fn kernel_anchor(mode: Mode, pts: &[[f32; 3]]) -> Anchor {
     match mode {
         Mode::World => Anchor::World,
-        Mode::Open3d => Anchor::Open3d { min_bound_mm: min_bound_f32(pts) },
+        Mode::Open3d => Anchor::Open3d {
+            min_bound_mm: min_bound_f32(pts),
+        },
     }
 }
 
@@ -61,7 +68,9 @@ fn away_from_faces(mode: Mode, mut pts: Vec<[f32; 3]>, v: f64) -> Vec<[f32; 3]> 
             },
         };
         let before = pts.len();
-        pts.retain(|p| refv::boundary_distance(to_f64(*p), anchor, v) >= VOXEL_BOUNDARY_BAND_VOXELS);
+        pts.retain(|p| {
+            refv::boundary_distance(to_f64(*p), anchor, v) >= VOXEL_BOUNDARY_BAND_VOXELS
+        });
         if pts.len() == before {
             return pts;
         }
@@ -75,12 +84,26 @@ fn assert_same_set(kernel: &[Voxel], reference: &[RefVoxel], v: f64) -> Result<(
     for (k, r) in kernel.iter().zip(reference) {
         let key = k.key().map(i64::from);
         prop_assert_eq!(key, r.index, "voxel index");
-        prop_assert_eq!(usize::from(k.count()), r.count, "count in voxel {:?}", r.index);
+        prop_assert_eq!(
+            usize::from(k.count()),
+            r.count,
+            "count in voxel {:?}",
+            r.index
+        );
         let c = k.centroid_mm();
         let tol = tolerance::voxel_centroid_mm(r.count, v);
         for a in 0..3 {
             let d = (f64::from(c[a]) - r.centroid_mm[a]).abs();
-            prop_assert!(d <= tol, "centroid axis {} of voxel {:?}: kernel {} ref {} (|d| = {:e} > {:e})", a, r.index, c[a], r.centroid_mm[a], d, tol);
+            prop_assert!(
+                d <= tol,
+                "centroid axis {} of voxel {:?}: kernel {} ref {} (|d| = {:e} > {:e})",
+                a,
+                r.index,
+                c[a],
+                r.centroid_mm[a],
+                d,
+                tol
+            );
         }
     }
     Ok(())
@@ -91,7 +114,7 @@ fn stats_add_up(s: GridStats) -> bool {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(96), ..ProptestConfig::default() })]
 
     /// The kernel's voxels equal Open3D's (or the world grid's) as sets.
     #[test]
@@ -243,7 +266,10 @@ fn edge_cases() {
     assert_eq!(out.len(), 1);
     assert_eq!(out[0].key(), [0, 0, 0]);
     assert_eq!(out[0].centroid_mm(), p);
-    assert_eq!(refv::voxel_down_sample(&[to_f64(p)], 2.0)[0].index, [0, 0, 0]);
+    assert_eq!(
+        refv::voxel_down_sample(&[to_f64(p)], 2.0)[0].index,
+        [0, 0, 0]
+    );
 
     // Points exactly on a face (exactly representable: multiples of 0.5 at v = 0.5) go to the
     // upper voxel in both implementations.

@@ -22,6 +22,10 @@ pub struct FitArgs {
     /// One JSON object per input (NDJSON) instead of the summary.
     #[arg(long)]
     pub json: bool,
+    /// Write the cloud (red), traced contour and fitted model (blue) and posture arrow (green)
+    /// as a coloured PLY; with several inputs, `-N` is added before the extension.
+    #[arg(long, value_name = "OUT.ply")]
+    pub export_ply: Option<std::path::PathBuf>,
 }
 
 /// What a run came to.
@@ -56,7 +60,9 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
     mouthpose_kernel::pipeline::validate_config(&config)
         .map_err(|e| anyhow::anyhow!("--voxel {}: {e}", args.kernel.voxel_mm))?;
     let mut outcome = Outcome { ok: 0, failed: 0 };
-    for (name, spec) in specs(&args.input, args.kernel.prefer)? {
+    let specs = specs(&args.input, args.kernel.prefer)?;
+    let many = specs.len() > 1;
+    for (index, (name, spec)) in specs.into_iter().enumerate() {
         let loaded = spec.and_then(|s| Ok((s.load()?, s)));
         let (input, spec) = match loaded {
             Ok(x) => x,
@@ -72,10 +78,15 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
             }
         };
         let name = spec.name();
-        let (result, timing) = run::estimate(&input, &config, args.kernel.capacity);
+        let mut contour = Vec::new();
+        let (result, timing) = run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
         match result {
             Ok(e) => {
                 outcome.ok += 1;
+                if let Some(path) = &args.export_ply {
+                    let path = if many { numbered(path, index) } else { path.clone() };
+                    crate::export::write(&path, &run::points_of(&input, &config), &e, &contour)?;
+                }
                 let truth = spec
                     .scene_dir()
                     .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok())
@@ -97,4 +108,11 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         }
     }
     Ok(outcome)
+}
+
+/// `out.ply` -> `out-3.ply`.
+fn numbered(path: &std::path::Path, index: usize) -> std::path::PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    path.with_file_name(format!("{stem}-{index}{ext}"))
 }

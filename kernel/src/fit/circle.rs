@@ -11,10 +11,11 @@
 //!   `|p - c| - r`, started from either algebraic fit.
 //!
 //! Every fit centres the points on their mean and scales them by their RMS distance from it
-//! before accumulating moments (see [`Frame2`]); the result is scaled back to millimetres.
+//! before accumulating moments (see `Frame2`); the result is scaled back to millimetres.
 //!
-//! This module also holds the pieces the ellipse fits share with it: the centring frame
-//! ([`Frame2`]) and the bounded Levenberg-Marquardt driver ([`levenberg_marquardt`]).
+//! This module also holds the crate-private pieces the ellipse fits share with it: the
+//! centring frame (`Frame2`) and the bounded Levenberg-Marquardt driver
+//! (`levenberg_marquardt`).
 
 use nalgebra::{Cholesky, Matrix3, Matrix4, SMatrix, SVector, Schur, Vector3};
 
@@ -194,8 +195,9 @@ where
 /// `initial` (including `max_iter == 0`), `initial` is returned bit for bit.
 ///
 /// # Errors
-/// [`Error::NonFiniteInput`] (points or `initial` not finite), [`Error::TooFewPoints`]
-/// (fewer than [`MIN_POINTS`]), [`Error::Degenerate`] with [`Degeneracy::Coincident`] or
+/// [`Error::NonFiniteInput`] (points or `initial` not finite, or `initial` so large that its
+/// radius exceeds 10⁶ times the spread of the points), [`Error::TooFewPoints`] (fewer than
+/// [`MIN_POINTS`]), [`Error::Degenerate`] with [`Degeneracy::Coincident`] or
 /// [`Degeneracy::Collinear`] (the points cannot determine a circle), or
 /// [`Degeneracy::NotAnEllipse`] if `initial.radius_mm` is not `> 0` (not a valid circle).
 pub fn refine_geometric<I>(
@@ -982,5 +984,44 @@ pub(crate) mod tests {
         assert!((c.signed_distance_mm([300.0, -246.0]) + 6.0).abs() < 1e-4);
         assert!((c.distance_mm([300.0, -246.0]) - 6.0).abs() < 1e-4);
         assert!(c.distance_mm(c.point_at(1.0)) < 1e-4);
+    }
+
+    /// Arbitrary small point sets: every fit returns a finite circle or a typed error, and
+    /// never panics.
+    #[test]
+    fn arbitrary_point_sets_give_circle_or_error() {
+        let mut rng = Rng::new(4321);
+        let mut oks = 0;
+        for case in 0..3000 {
+            let n = 3 + (rng.next_u64() % 10) as usize;
+            let spread = [1e-3, 1.0, 30.0, 1e4][case % 4];
+            let flat = [1.0, 1e-4][case % 2];
+            let mut pts: Vec<[f32; 2]> = (0..n)
+                .map(|_| {
+                    [
+                        (300.0 + spread * (rng.uniform() - 0.5)) as f32,
+                        (-250.0 + spread * flat * (rng.uniform() - 0.5)) as f32,
+                    ]
+                })
+                .collect();
+            if case % 7 == 0 {
+                pts[1] = pts[0];
+            }
+            let it = || pts.iter().copied();
+            for r in [fit_kasa(it()), fit_hyper(it())] {
+                match r {
+                    Ok(c) => {
+                        oks += 1;
+                        let ok = c.radius_mm > 0.0 && c.radius_mm.is_finite();
+                        assert!(ok && c.centre_mm.iter().all(|v| v.is_finite()), "{c:?}");
+                        let (g, rms) = refine_geometric(it(), c, 30).unwrap();
+                        assert!(g.radius_mm > 0.0 && rms.is_finite(), "{g:?}");
+                    }
+                    Err(Error::Degenerate(_)) | Err(Error::NotConverged(_)) => {}
+                    Err(other) => panic!("unexpected {other:?}"),
+                }
+            }
+        }
+        assert!(oks > 1000, "{oks}");
     }
 }

@@ -254,7 +254,7 @@ where
     ellipse_to_world(&frame, local)
 }
 
-/// The paper's literal conic fit (Eqs. 5-8): minimises `||M q||²` with `||q|| = 1` over the
+/// The paper's literal conic fit (Algorithm S2): minimises `||M q||²` with `||q|| = 1` over the
 /// rows `[x², xy, y², x, y, 1]`, i.e. takes the eigenvector of the smallest eigenvalue of the
 /// 6x6 scatter matrix `MᵀM` (bounded symmetric eigen-decomposition), computed on centred and
 /// scaled points.
@@ -318,8 +318,9 @@ where
 /// bit. On a (near) circle the angle is unidentifiable and is held by the damping.
 ///
 /// # Errors
-/// [`Error::NonFiniteInput`] (points or `initial` not finite), [`Error::TooFewPoints`]
-/// (fewer than [`MIN_POINTS`]), [`Error::Degenerate`] with [`Degeneracy::Coincident`] or
+/// [`Error::NonFiniteInput`] (points or `initial` not finite, or a semi-axis of `initial`
+/// beyond 10⁶ times the spread of the points), [`Error::TooFewPoints`] (fewer than
+/// [`MIN_POINTS`]), [`Error::Degenerate`] with [`Degeneracy::Coincident`] or
 /// [`Degeneracy::Collinear`], or [`Degeneracy::NotAnEllipse`] if a semi-axis of `initial` is
 /// not `> 0`.
 pub fn refine_geometric<I>(
@@ -741,27 +742,40 @@ mod tests {
     #[test]
     fn distance_matches_dense_reference() {
         let mut worst = 0.0f64;
-        for (a, b) in [(30.0, 8.0), (20.0, 18.0), (15.0, 15.0), (25.0, 5.0)] {
+        // The last case is not normalised (first axis shorter): distance_mm must not care.
+        for (a, b) in [
+            (30.0, 8.0),
+            (20.0, 18.0),
+            (15.0, 15.0),
+            (25.0, 5.0),
+            (8.0, 30.0),
+        ] {
             let t = Truth {
                 c: FAR,
                 a,
                 b,
                 th: 0.7,
             };
-            let e = t.ellipse();
+            let e = Ellipse2 {
+                centre_mm: [FAR[0] as f32, FAR[1] as f32],
+                semi_major_mm: a as f32,
+                semi_minor_mm: b as f32,
+                angle_rad: 0.7,
+            };
+            let big = a.max(b);
             let mut rng = Rng::new(99);
             for _ in 0..400 {
                 // Points from the centre out to twice the major axis.
                 let ang = 2.0 * std::f64::consts::PI * rng.uniform();
-                let rad = 2.0 * a * rng.uniform();
+                let rad = 2.0 * big * rng.uniform();
                 let p = [FAR[0] + rad * ang.cos(), FAR[1] + rad * ang.sin()];
                 let pf = [p[0] as f32, p[1] as f32];
                 let want = brute_distance(&t, [pf[0] as f64, pf[1] as f64]);
                 let got = e.distance_mm(pf) as f64;
                 let err = (got - want).abs();
-                worst = worst.max(err / a);
+                worst = worst.max(err / big);
                 // 1e-5 of the semi-major axis plus f32 rounding at 400 mm.
-                assert!(err < 1e-5 * a + 1e-4, "{a}x{b} at {p:?}: {got} vs {want}");
+                assert!(err < 1e-5 * big + 1e-4, "{a}x{b} at {p:?}: {got} vs {want}");
                 // Sign: negative inside.
                 let (s, c) = (0.7f64).sin_cos();
                 let (dx, dy) = (pf[0] as f64 - FAR[0], pf[1] as f64 - FAR[1]);
@@ -830,7 +844,8 @@ mod tests {
             fit_conic_paper(pts.iter().copied()).unwrap(),
         ] {
             let (dc, da, dth) = errs(&e, &t);
-            assert!(dc < 2e-3 && da < 2e-3 && dth < 2e-4, "{e:?}");
+            println!("five points: centre {dc:.2e} mm, axis {da:.2e} mm, angle {dth:.2e} rad");
+            assert!(dc < 5e-4 && da < 5e-4 && dth < 5e-5, "{e:?}");
         }
     }
 
@@ -1190,5 +1205,46 @@ mod tests {
             assert!(w > -FRAC_PI_2 && w <= FRAC_PI_2, "{a} -> {w}");
             assert!(angle_diff(w as f64, a as f64) < 1e-5);
         }
+    }
+
+    /// Arbitrary small point sets (random, duplicated, nearly collinear, huge spreads): every
+    /// fit returns a finite, normalised ellipse or a typed error, and never panics.
+    #[test]
+    fn arbitrary_point_sets_give_ellipse_or_error() {
+        let mut rng = Rng::new(1234);
+        let mut oks = 0;
+        for case in 0..3000 {
+            let n = 5 + (rng.next_u64() % 12) as usize;
+            let spread = [1e-3, 1.0, 30.0, 1e4][case % 4];
+            let mut pts: Vec<[f32; 2]> = (0..n)
+                .map(|_| {
+                    [
+                        (300.0 + spread * (rng.uniform() - 0.5)) as f32,
+                        (-250.0 + spread * (rng.uniform() - 0.5) * [1.0, 1e-4][case % 2]) as f32,
+                    ]
+                })
+                .collect();
+            if case % 7 == 0 {
+                let p = pts[0];
+                pts[1] = p;
+                pts[2] = p;
+            }
+            let it = || pts.iter().copied();
+            for r in [fit_direct(it()), fit_conic_paper(it())] {
+                match r {
+                    Ok(e) => {
+                        oks += 1;
+                        check_normalised(&e);
+                        assert!(e.is_valid(), "{e:?}");
+                        let (g, rms) = refine_geometric(it(), e, 30).unwrap();
+                        check_normalised(&g);
+                        assert!(g.is_valid() && rms.is_finite(), "{g:?}");
+                    }
+                    Err(Error::Degenerate(_)) | Err(Error::NotConverged(_)) => {}
+                    Err(other) => panic!("unexpected {other:?}"),
+                }
+            }
+        }
+        assert!(oks > 1000, "{oks}");
     }
 }

@@ -1,15 +1,18 @@
-//! Inner lip contour tracing.
+//! Lip contour tracing: the inner contour of an opening, or the outer border of the lips.
 //!
 //! Around a centre estimate, the plane of the lip ring is divided into [`BINS`] angular sectors
 //! (in the coordinates of the current ellipse estimate, so that sectors are spread evenly along
-//! an elongated opening). In each sector the contour is the innermost point that lies on the
-//! front lip surface: of the [`CANDIDATES`] innermost surface points, those more than
-//! [`CREST_DROP_MM`] below the sector's crest are the inner wall of the lip (visible when the
-//! mouth is seen obliquely) and are skipped. A sector where an occluder (a spoon: points in
-//! front of the lip surface) reaches further in than the lips is left out, so a hidden arc is
-//! missing rather than wrong.
+//! an elongated opening). Three passes over the cloud, per sector:
+//! 1. the innermost (outermost) lip point;
+//! 2. the sector's crest: the highest lip point within [`CREST_WINDOW_MM`] of it;
+//! 3. the contour point: the innermost lip point no more than [`CREST_DROP_MM`] below the
+//!    crest (for the outer border: the outermost point, the mask's edge on the skin). Inside an opening this is the top of the inner lip wall, however much of
+//!    the wall an oblique view shows, so every sector finds the same feature.
 //!
-//! Memory: `BINS * (CANDIDATES * 20 + 4)` bytes of stack (~ 6 KiB); one pass over the cloud.
+//! A sector where an occluder (a spoon: points in front of the lip surface) reaches further in
+//! than the lips is left out, so a hidden arc is missing rather than wrong.
+//!
+//! Memory: `BINS * 40` bytes of stack (~ 2.5 KiB).
 
 use crate::fit::quadric::QuadricSurface;
 use crate::geom::Frame;
@@ -17,13 +20,17 @@ use crate::voxel::Voxel;
 
 /// Angular sectors around the opening.
 pub(crate) const BINS: usize = 64;
-/// Innermost surface points kept per sector.
-const CANDIDATES: usize = 6;
-/// Points this far below a sector's crest are on the inner wall, not the lip edge, mm.
-const CREST_DROP_MM: f32 = 1.0;
+/// Radial window, from the innermost lip point, in which a sector's crest is looked for, mm.
+const CREST_WINDOW_MM: f32 = 5.0;
+/// Contour points lie at most this far below their sector's crest, mm (the inner wall of the
+/// lips falls steeply beyond it; the rounded lip edge lies 1-2 mm below the crest).
+const CREST_DROP_MM: f32 = 2.5;
 
 /// The surface band: residuals to the lip surface in `[-BEHIND_MM, FRONT_MM]` are lip points.
 pub(crate) const BEHIND_MM: f32 = 2.5;
+/// For the outer border, residuals down to `-OUTER_BEHIND_MM` count (the skin at the lip
+/// border lies below the lip surface), mm.
+pub(crate) const OUTER_BEHIND_MM: f32 = 8.0;
 /// Residuals above this are in front of the lips (occluder, flying pixels), mm.
 pub(crate) const FRONT_MM: f32 = 3.0;
 
@@ -39,30 +46,23 @@ pub(crate) struct Normaliser {
 
 impl Normaliser {
     pub fn circle(centre: [f32; 2]) -> Self {
-        Normaliser {
-            centre,
-            cos: 1.0,
-            sin: 0.0,
-            a_mm: 1.0,
-            b_mm: 1.0,
-        }
+        Normaliser { centre, cos: 1.0, sin: 0.0, a_mm: 1.0, b_mm: 1.0 }
     }
     /// `(e1, e2)`: coordinates in units of the semi-axes, along the major/minor axes.
     #[inline]
     pub fn normalise(&self, u: f32, v: f32) -> (f32, f32) {
         let (du, dv) = (u - self.centre[0], v - self.centre[1]);
-        (
-            (du * self.cos + dv * self.sin) / self.a_mm,
-            (-du * self.sin + dv * self.cos) / self.b_mm,
-        )
+        ((du * self.cos + dv * self.sin) / self.a_mm, (-du * self.sin + dv * self.cos) / self.b_mm)
     }
 }
 
-#[derive(Debug, Clone, Copy)]
-struct Candidate {
-    rho: f32,
-    local: [f32; 3],
-    residual_mm: f32,
+/// Which boundary of the lip region to trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Side {
+    /// The inner contour around the opening.
+    Inner,
+    /// The outer border of the lips (the mask's edge on the skin).
+    Outer,
 }
 
 /// The traced contour: one local point (u, v, w in the lip frame, mm) per traced sector.
@@ -80,11 +80,7 @@ impl Contour {
     }
     /// The traced points (local lip-frame coordinates).
     pub fn iter(&self) -> impl Iterator<Item = [f32; 3]> + Clone + '_ {
-        self.points
-            .iter()
-            .zip(&self.traced)
-            .filter(|(_, t)| **t)
-            .map(|(p, _)| *p)
+        self.points.iter().zip(&self.traced).filter(|(_, t)| **t).map(|(p, _)| *p)
     }
 }
 
@@ -103,8 +99,20 @@ fn sector(e1: f32, e2: f32) -> usize {
     b.min(BINS - 1)
 }
 
-/// Traces the inner contour. `max_rho` bounds how far (in normaliser units) a contour point
-/// may be from the centre.
+/// One classified point: sector, normalised radius (negated for the outer side, so that
+/// "smaller" always means "nearer the boundary being traced"), distance from the centre (mm),
+/// local coordinates and residual to the lip surface.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    sector: usize,
+    key: f32,
+    dist_mm: f32,
+    local: [f32; 3],
+    residual_mm: f32,
+}
+
+/// Traces a contour. `max_rho` bounds how far (in normaliser units) a contour point may be
+/// from the centre.
 pub(crate) fn trace(
     cells: &[Voxel],
     gate: impl Fn([f32; 3]) -> bool,
@@ -112,72 +120,80 @@ pub(crate) fn trace(
     surface: &QuadricSurface,
     norm: &Normaliser,
     max_rho: f32,
+    side: Side,
 ) -> Contour {
-    let empty = Candidate {
-        rho: f32::INFINITY,
-        local: [0.0; 3],
-        residual_mm: 0.0,
-    };
-    let mut cand = [[empty; CANDIDATES]; BINS];
-    let mut front_min = [f32::INFINITY; BINS];
-    for c in cells {
-        let p = c.centroid_mm();
-        if !gate(p) {
-            continue;
-        }
-        let l = frame.to_local(p);
-        let r = l[2] - surface.height_mm(l[0], l[1]);
-        if r < -BEHIND_MM {
-            continue;
-        }
-        let (e1, e2) = norm.normalise(l[0], l[1]);
-        let rho = libm::sqrtf(e1 * e1 + e2 * e2);
-        if !(rho <= max_rho) {
-            continue;
-        }
-        let b = sector(e1, e2);
-        if r > FRONT_MM {
-            front_min[b] = front_min[b].min(rho);
-            continue;
-        }
-        let list = &mut cand[b];
-        if rho < list[CANDIDATES - 1].rho {
-            let mut k = CANDIDATES - 1;
-            while k > 0 && list[k - 1].rho > rho {
-                list[k] = list[k - 1];
-                k -= 1;
+    let gate = &gate;
+    let samples = || {
+        cells.iter().filter_map(move |c| {
+            let p = c.centroid_mm();
+            if !gate(p) {
+                return None;
             }
-            list[k] = Candidate {
-                rho,
-                local: l,
-                residual_mm: r,
+            let l = frame.to_local(p);
+            let r = l[2] - surface.height_mm(l[0], l[1]);
+            // The outer border lies on the skin, below the lip surface; the cavity, which is
+            // far behind it too, is never outermost.
+            let behind = match side {
+                Side::Inner => BEHIND_MM,
+                Side::Outer => OUTER_BEHIND_MM,
             };
+            if r < -behind {
+                return None;
+            }
+            let (e1, e2) = norm.normalise(l[0], l[1]);
+            let rho = libm::sqrtf(e1 * e1 + e2 * e2);
+            if !(rho <= max_rho) {
+                return None;
+            }
+            let (du, dv) = (l[0] - norm.centre[0], l[1] - norm.centre[1]);
+            let dist_mm = libm::sqrtf(du * du + dv * dv);
+            let (key, dist_mm) = match side {
+                Side::Inner => (rho, dist_mm),
+                Side::Outer => (-rho, -dist_mm),
+            };
+            Some(Sample { sector: sector(e1, e2), key, dist_mm, local: l, residual_mm: r })
+        })
+    };
+    // Pass 1: the boundary-most lip point per sector, and how far in occluders reach.
+    let mut first_dist = [f32::INFINITY; BINS];
+    let mut first_key = [f32::INFINITY; BINS];
+    let mut front_key = [f32::INFINITY; BINS];
+    for s in samples() {
+        if s.residual_mm > FRONT_MM {
+            front_key[s.sector] = front_key[s.sector].min(s.key);
+        } else if s.key < first_key[s.sector] {
+            first_key[s.sector] = s.key;
+            first_dist[s.sector] = s.dist_mm;
         }
     }
-    let mut out = Contour {
-        points: [[0.0; 3]; BINS],
-        traced: [false; BINS],
-        occluded: 0,
-    };
-    for b in 0..BINS {
-        let list = &cand[b];
-        let crest = list
-            .iter()
-            .filter(|c| c.rho.is_finite())
-            .map(|c| c.residual_mm)
-            .fold(f32::NEG_INFINITY, f32::max);
-        let Some(edge) = list
-            .iter()
-            .find(|c| c.rho.is_finite() && c.residual_mm >= crest - CREST_DROP_MM)
-        else {
-            continue;
-        };
-        if front_min[b] < edge.rho {
-            out.occluded += 1;
-            continue;
+    // Pass 2: the crest within the window.
+    let mut crest = [f32::NEG_INFINITY; BINS];
+    for s in samples() {
+        if s.residual_mm <= FRONT_MM && s.dist_mm <= first_dist[s.sector] + CREST_WINDOW_MM {
+            crest[s.sector] = crest[s.sector].max(s.residual_mm);
         }
-        out.points[b] = edge.local;
-        out.traced[b] = true;
+    }
+    if side == Side::Outer {
+        // The outer border is the mask's edge: the outermost point itself.
+        crest = [f32::INFINITY; BINS];
+    }
+    // Pass 3: the boundary-most point near the crest.
+    let mut best_key = [f32::INFINITY; BINS];
+    let mut out = Contour { points: [[0.0; 3]; BINS], traced: [false; BINS], occluded: 0 };
+    for s in samples() {
+        let b = s.sector;
+        let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - CREST_DROP_MM;
+        if s.residual_mm <= FRONT_MM && near_crest && s.key < best_key[b] {
+            best_key[b] = s.key;
+            out.points[b] = s.local;
+            out.traced[b] = true;
+        }
+    }
+    for b in 0..BINS {
+        if out.traced[b] && front_key[b] < best_key[b] {
+            out.traced[b] = false;
+            out.occluded += 1;
+        }
     }
     out
 }

@@ -19,7 +19,6 @@ pub(crate) mod closed;
 pub(crate) mod contour;
 pub(crate) mod gate;
 
-use nalgebra::{Matrix4, Vector4};
 
 use crate::error::{Degeneracy, Error};
 use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};
@@ -30,7 +29,7 @@ use crate::geom::{dot, normalize, towards_camera, Frame};
 use crate::pose::Pose;
 use crate::state::{self, MouthState, StateEvidence, StatePolicy, StateSource};
 use crate::voxel::Voxel;
-use contour::{Contour, Normaliser, BEHIND_MM, BINS, FRONT_MM};
+use contour::{Contour, Normaliser, Side, BEHIND_MM, BINS, FRONT_MM};
 use gate::DepthGate;
 
 /// Points this far behind the lip surface are oral cavity, mm.
@@ -249,14 +248,30 @@ fn contour_rms(contour: &Contour, curve: &Curve) -> f32 {
     }
 }
 
-/// The posture plane of the 3D contour: `w = α + β du + γ dv + κ e1²` around the curve's
-/// centre, `e1` along the mouth width (the bowl). Returns (local normal, `α`, metrics).
+/// Terms of the contour-plane model (see [`contour_plane`]).
+const PLANE_TERMS: usize = 5;
+
+/// The posture plane of the 3D contour: `w = α + β du + γ dv + κ e1² + μ e1 e2` around the
+/// curve's centre, `e1`, `e2` along the curve's axes. The quadratic terms absorb the bowl of
+/// the inner contour (corners deeper than top and bottom) whatever its axis, so that a
+/// partially traced contour does not tilt the plane; on a closed curve `e2²` is a combination
+/// of `1` and `e1²` and is left out. Falls back to the plane alone when the quadratic terms
+/// are not determined. Returns (local normal, `α`, metrics).
 fn contour_plane(
     contour: &mut Contour,
     centre: [f32; 2],
     axis: (f32, f32),
 ) -> Result<([f32; 3], f32, FitMetrics), Error> {
-    let solve = |contour: &Contour, with_bowl: bool| -> Option<[f32; 4]> {
+    type M = nalgebra::SMatrix<f32, PLANE_TERMS, PLANE_TERMS>;
+    type V = nalgebra::SVector<f32, PLANE_TERMS>;
+    let basis = |p: [f32; 3], s: f32, with_bowl: bool| -> V {
+        let (du, dv) = ((p[0] - centre[0]) / s, (p[1] - centre[1]) / s);
+        let e1 = du * axis.0 + dv * axis.1;
+        let e2 = -du * axis.1 + dv * axis.0;
+        let k = if with_bowl { 1.0 } else { 0.0 };
+        V::from([1.0, du, dv, k * e1 * e1, k * e1 * e2])
+    };
+    let solve = |contour: &Contour, with_bowl: bool| -> Option<([f32; PLANE_TERMS], f32)> {
         let mut s2 = 0.0f32;
         let mut n = 0u32;
         for p in contour.iter() {
@@ -264,49 +279,42 @@ fn contour_plane(
             s2 += du * du + dv * dv;
             n += 1;
         }
-        if n < 6 {
+        if n < 8 {
             return None;
         }
         let s = libm::sqrtf(s2 / n as f32).max(1.0e-3);
-        let mut ata = Matrix4::<f32>::zeros();
-        let mut atb = Vector4::<f32>::zeros();
+        let mut ata = M::zeros();
+        let mut atb = V::zeros();
         for p in contour.iter() {
-            let (du, dv) = ((p[0] - centre[0]) / s, (p[1] - centre[1]) / s);
-            let e1 = du * axis.0 + dv * axis.1;
-            let row = Vector4::new(1.0, du, dv, if with_bowl { e1 * e1 } else { 0.0 });
+            let row = basis(p, s, with_bowl);
             ata += row * row.transpose();
             atb += row * p[2];
         }
         if !with_bowl {
             ata[(3, 3)] = 1.0;
+            ata[(4, 4)] = 1.0;
         }
         let trace = ata.trace();
         let chol = ata.cholesky()?;
         let l = chol.l_dirty();
-        let min_pivot = (0..4)
+        let min_pivot = (0..PLANE_TERMS)
             .map(|i| l[(i, i)] * l[(i, i)])
             .fold(f32::INFINITY, f32::min);
-        if !(min_pivot > 1.0e-4 * trace) {
+        if !(min_pivot > 2.0e-3 * trace) {
             return None;
         }
         let x = chol.solve(&atb);
-        let c = [x[0], x[1] / s, x[2] / s, x[3] / (s * s)];
-        c.iter().all(|v| v.is_finite()).then_some(c)
+        let c: [f32; PLANE_TERMS] = x.into();
+        c.iter().all(|v| v.is_finite()).then_some((c, s))
     };
-    let model = |c: &[f32; 4], p: [f32; 3]| {
-        let (du, dv) = (p[0] - centre[0], p[1] - centre[1]);
-        let e1 = du * axis.0 + dv * axis.1;
-        c[0] + c[1] * du + c[2] * dv + c[3] * e1 * e1
-    };
+    let model = |c: &([f32; PLANE_TERMS], f32), p: [f32; 3]| basis(p, c.1, true).dot(&V::from(c.0));
     let fit = |contour: &Contour| solve(contour, true).or_else(|| solve(contour, false));
     let mut c = fit(contour).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
     let m = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
     let limit = (3.0 * m.rmse_mm).max(0.8);
     let mut trimmed = false;
     for b in 0..BINS {
-        if contour.traced[b]
-            && libm::fabsf(contour.points[b][2] - model(&c, contour.points[b])) > limit
-        {
+        if contour.traced[b] && libm::fabsf(contour.points[b][2] - model(&c, contour.points[b])) > limit {
             contour.traced[b] = false;
             trimmed = true;
         }
@@ -315,8 +323,9 @@ fn contour_plane(
         c = fit(contour).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
     }
     let metrics = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
-    let n = normalize([-c[1], -c[2], 1.0]).ok_or(Error::NonFiniteInput)?;
-    Ok((n, c[0], metrics))
+    let (k, s) = c;
+    let n = normalize([-k[1] / s, -k[2] / s, 1.0]).ok_or(Error::NonFiniteInput)?;
+    Ok((n, k[0], metrics))
 }
 
 /// The contour path for an open or half-open mouth (or the attempt, in auto mode).
@@ -337,21 +346,33 @@ fn trace_and_fit(
     } else {
         a.surface_centroid
     };
+    trace_ring(cells, a, Side::Inner, c0, circle_model)
+}
+
+/// Traces a lip boundary twice (around `c0`, then in the first fit's own coordinates) and
+/// fits it. `circle_model`: `Some(true)` circle, `Some(false)` ellipse, `None` decide from the
+/// first fit's shape.
+fn trace_ring(
+    cells: &[Voxel],
+    a: &Analysis,
+    side: Side,
+    c0: [f32; 2],
+    circle_model: Option<bool>,
+) -> Result<ContourResult, Error> {
     let gate = |p: [f32; 3]| a.gate.contains(p);
-    let mut contour = contour::trace(
-        cells,
-        gate,
-        &a.frame,
-        &a.surface,
-        &Normaliser::circle(c0),
-        40.0,
-    );
+    let far = match side {
+        Side::Inner => 40.0,
+        Side::Outer => 80.0,
+    };
+    let norm = Normaliser::circle(c0);
+    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, far, side);
     // First round: an ellipse unless a circle is known to be wanted.
     let (first, _) = fit_curve(&mut contour, circle_model == Some(true))?;
     let ev = evidence_of(&first, a);
     let circle = circle_model.unwrap_or(state::classify(&ev) == MouthState::Open);
     // Second round in the first curve's own coordinates.
-    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &first.normaliser(), 2.5);
+    let norm = first.normaliser();
+    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 2.5, side);
     let (curve, rms) = fit_curve(&mut contour, circle)?;
     let evidence = if circle {
         evidence_of(&fit_once(&contour, false).unwrap_or(curve), a)
@@ -384,6 +405,7 @@ pub(crate) fn estimate(
     cells: &[Voxel],
     policy: StatePolicy,
     counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let a = analyse(cells)?;
     let mut flags = 0u16;
@@ -426,19 +448,21 @@ pub(crate) fn estimate(
             if source == StateSource::Given && state::classify(&r.evidence) != state {
                 flags |= QualityFlags::STATE_MISMATCH;
             }
-            open_estimate(&a, r, state, source, flags, counts)
+            open_estimate(cells, &a, r, state, source, flags, counts, contour_sink)
         }
-        None => closed_estimate(cells, &a, source, flags, counts),
+        None => closed_estimate(cells, &a, source, flags, counts, contour_sink),
     }
 }
 
 fn open_estimate(
+    cells: &[Voxel],
     a: &Analysis,
     mut r: ContourResult,
     state: MouthState,
     source: StateSource,
     mut flags: u16,
     counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let centre2 = r.curve.centre();
     let axis = match r.curve {
@@ -448,9 +472,14 @@ fn open_estimate(
     let (n_local, w_c, plane_metrics) = contour_plane(&mut r.contour, centre2, axis)?;
     let f = &a.frame;
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
-    let normal = towards_camera(f.dir_to_camera(n_local), centre);
+    let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
+    let outer_normal = outer_ring_normal(cells, a);
+    let normal = outer_normal.unwrap_or(inner_normal);
     let x_dir = f.dir_to_camera([axis.0, axis.1, 0.0]);
     let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
+    if let Some(sink) = contour_sink {
+        r.contour.iter().for_each(|p| sink(f.to_camera(p)));
+    }
     let (sa, sb) = match r.curve {
         Curve::Ellipse(e) => (e.semi_major_mm, e.semi_minor_mm),
         Curve::Circle(c) => (c.radius_mm, c.radius_mm),
@@ -519,28 +548,58 @@ fn closed_estimate(
     source: StateSource,
     mut flags: u16,
     counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let f = &a.frame;
-    let line = closed::lip_line(
-        cells,
-        |p| a.is_surface(p),
-        f,
-        &a.surface,
-        a.surface_centroid,
-    );
-    let (centre_l, slope, coverage, width) = match line {
-        Some(l) => (l.centre, l.slope, 1.0, l.width_mm),
+    // The outer border of the lips lies on the skin: its plane (with the symmetric bowl term)
+    // faces where the face faces, whatever the lips' own asymmetry.
+    let outer = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok();
+    let line = closed::lip_line(cells, |p| a.is_surface(p), f, &a.surface, a.surface_centroid);
+    let (slope, width) = line.map_or((0.0, 0.0), |l| (l.slope, l.width_mm));
+    let mut centre_l = match line {
+        Some(l) => l.centre,
         None => {
             flags |= QualityFlags::PARTIAL_CONTOUR;
             let c = a.surface_centroid;
-            ([c[0], c[1], a.surface.height_mm(c[0], c[1])], 0.0, 0.0, 0.0)
+            [c[0], c[1], a.surface.height_mm(c[0], c[1])]
         }
     };
+    let mut coverage = if line.is_some() { 1.0 } else { 0.0 };
+    let mut normal = None;
+    let mut contour_sink = contour_sink;
+    if let Some(mut o) = outer {
+        let c2 = o.curve.centre();
+        let axis = match o.curve {
+            Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+            Curve::Circle(_) => (1.0, 0.0),
+        };
+        if let Ok((n_local, _, _)) = contour_plane(&mut o.contour, c2, axis) {
+            normal = Some(towards_camera(f.dir_to_camera(n_local), f.origin_mm));
+        }
+        coverage = o.contour.count() as f32 / BINS as f32;
+        if let Some(sink) = contour_sink.as_mut() {
+            o.contour.iter().for_each(|p| sink(f.to_camera(p)));
+        }
+        // The mouth is symmetric left to right: the middle of the lip outline along the mouth
+        // width, on the lip line.
+        if let Some(l) = line {
+            let t = (c2[0] - l.centre[0]) * axis.0 + (c2[1] - l.centre[1]) * axis.1;
+            let (u, v) = (l.centre[0] + t * axis.0, l.centre[1] + t * axis.1);
+            let groove = l.centre[2] - a.surface.height_mm(l.centre[0], l.centre[1]);
+            centre_l = [u, v, a.surface.height_mm(u, v) + groove];
+        }
+    }
+    if coverage < 0.6 {
+        flags |= QualityFlags::PARTIAL_CONTOUR;
+    }
     let centre = f.to_camera(centre_l);
-    let normal = a
-        .surface
-        .normal_at(centre_l[0], centre_l[1])
-        .ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
+    let normal = match normal {
+        Some(n) => n,
+        None => a
+            .surface
+            .normal_at(centre_l[0], centre_l[1])
+            .ok_or(Error::Degenerate(Degeneracy::NoSurface))?,
+    };
     let x_dir = f.dir_to_camera([1.0, slope, 0.0]);
     let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
     // Balance of lip points above and below the lip line: a spoon hiding one lip leaves the
@@ -565,7 +624,9 @@ fn closed_estimate(
     if m.rmse_mm > 1.5 {
         flags |= QualityFlags::HIGH_RESIDUAL;
     }
-    let mut score = (balance / 0.6).clamp(0.0, 1.0) * (1.5 - 0.5 * m.rmse_mm).clamp(0.2, 1.0);
+    let mut score = (balance / 0.6).clamp(0.0, 1.0)
+        * (1.5 - 0.5 * m.rmse_mm).clamp(0.2, 1.0)
+        * ((coverage - 0.3) / 0.5).clamp(0.2, 1.0);
     if line.is_none() {
         score *= 0.5;
     }
@@ -596,4 +657,16 @@ fn closed_estimate(
             flags: QualityFlags(flags),
         },
     })
+}
+
+/// The normal of the outer lip border's plane (with the bowl terms), camera frame.
+fn outer_ring_normal(cells: &[Voxel], a: &Analysis) -> Option<[f32; 3]> {
+    let mut o = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok()?;
+    let c2 = o.curve.centre();
+    let axis = match o.curve {
+        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+        Curve::Circle(_) => (1.0, 0.0),
+    };
+    let (n_local, _, _) = contour_plane(&mut o.contour, c2, axis).ok()?;
+    Some(towards_camera(a.frame.dir_to_camera(n_local), a.frame.origin_mm))
 }

@@ -1,0 +1,333 @@
+//! The kernel's ellipse fits (direct, the paper's conic, geometric refinement) and its
+//! foot-point distance against the `f64` references: random shapes, poses, partial arcs
+//! (>= 180 degrees) and noise, with invariants and typed errors.
+
+// Per-axis loops over several parallel arrays read better indexed than zipped.
+#![allow(clippy::needless_range_loop)]
+
+use std::f64::consts::{PI, TAU};
+
+use mouthpose_kernel::fit::ellipse::{fit_conic_paper, fit_direct, refine_geometric, Ellipse2};
+use mouthpose_kernel::{Degeneracy, Error};
+use mouthpose_tests::ellipse::{self as refe, axis_angle_difference, Ellipse};
+use mouthpose_tests::gen::{
+    all_to_f32, all_to_f64, arc_samples, degenerate_2d, ellipse, ellipse_point_normal,
+};
+use mouthpose_tests::tolerance::{
+    self, ALGEBRAIC_EXACT_REL, ELLIPSE_FOOT_REL, FIT2D_PARAM_FLOOR, FIT2D_RESIDUAL_MM,
+    FIT2D_RMS_REL,
+};
+use proptest::prelude::*;
+
+/// Iteration cap passed to the kernel's refinement.
+const MAX_ITER: u32 = 100;
+
+#[derive(Debug, Clone)]
+struct Arc {
+    truth: Ellipse,
+    sigma: f64,
+    points: Vec<[f32; 2]>,
+}
+
+/// An ellipse (centre +-60 mm, semi-major 8-30 mm, minor/major 0.3-0.9, any angle) sampled
+/// over a parameter arc of 180-360 degrees with normal noise 0-0.5 mm, 12-300 points, then
+/// moved by up to +-100 mm (so coordinates reach ~190 mm, as camera-frame x, y do).
+fn arc() -> impl Strategy<Value = Arc> {
+    (
+        ellipse(0.3..0.9),
+        (-PI..PI, PI..=TAU),
+        prop_oneof![Just(0.0), 0.0..0.5f64],
+        prop::collection::vec((0.0..1.0f64, 0.0..1.0f64, 0.0..1.0f64), 12..=300),
+        (-100.0..100.0f64, -100.0..100.0f64),
+    )
+        .prop_map(|(e, (t0, span), sigma, unit, shift)| {
+            let truth = e.transformed(0.0, [shift.0, shift.1]);
+            let pts = arc_samples(|t| ellipse_point_normal(&truth, t), t0, span, sigma, &unit);
+            Arc {
+                truth,
+                sigma,
+                points: all_to_f32(&pts),
+            }
+        })
+}
+
+fn to_ref(e: Ellipse2) -> Ellipse {
+    Ellipse {
+        centre_mm: e.centre_mm.map(f64::from),
+        semi_major_mm: f64::from(e.semi_major_mm),
+        semi_minor_mm: f64::from(e.semi_minor_mm),
+        angle_rad: f64::from(e.angle_rad),
+    }
+}
+
+/// Parameter differences `(xc, yc, a, b, angle mod pi)`.
+fn differences(a: &Ellipse, b: &Ellipse) -> [f64; 5] {
+    [
+        (a.centre_mm[0] - b.centre_mm[0]).abs(),
+        (a.centre_mm[1] - b.centre_mm[1]).abs(),
+        (a.semi_major_mm - b.semi_major_mm).abs(),
+        (a.semi_minor_mm - b.semi_minor_mm).abs(),
+        axis_angle_difference(a.angle_rad, b.angle_rad),
+    ]
+}
+
+fn kernel_fit(pts: &[[f32; 2]]) -> Result<(Ellipse2, f32), Error> {
+    let start = fit_direct(pts.iter().copied())?;
+    refine_geometric(pts.iter().copied(), start, MAX_ITER)
+}
+
+/// The residual slack for an ellipse of semi-major `a`: f32 evaluation or the kernel's
+/// documented foot-point accuracy, whichever is larger.
+fn residual_slack(a: f64) -> f64 {
+    FIT2D_RESIDUAL_MM.max(ELLIPSE_FOOT_REL * a)
+}
+
+fn reference_with_tolerances(pts: &[[f64; 2]]) -> (Ellipse, f64, f64, Vec<f64>) {
+    let r = refe::fit_geometric(pts).unwrap();
+    let cost = refe::geometric_cost(pts, &r);
+    let slack = tolerance::fit2d_cost_slack(pts.len(), cost, residual_slack(r.semi_major_mm));
+    let tol = tolerance::fit2d_param_tolerances(&refe::normal_matrix(pts, &r), slack);
+    (r, cost, slack, tol)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(64), ..ProptestConfig::default() })]
+
+    /// Direct fit + refinement reaches the geometric optimum of the reference: cost within
+    /// the slack, parameters within the tolerances the slack implies, RMS self-consistent.
+    #[test]
+    fn refined_ellipse_matches_reference(a in arc()) {
+        let pts = all_to_f64(&a.points);
+        let (r, cost, slack, tol) = reference_with_tolerances(&pts);
+        let (k, rms) = kernel_fit(&a.points).unwrap();
+        let ke = to_ref(k);
+        prop_assert!(ke.semi_major_mm >= ke.semi_minor_mm && ke.semi_minor_mm > 0.0, "not normalised: {:?}", k);
+        prop_assert!(ke.angle_rad > -PI / 2.0 - 1e-6 && ke.angle_rad <= PI / 2.0 + 1e-6, "angle {}", ke.angle_rad);
+        let k_cost = refe::geometric_cost(&pts, &ke);
+        {
+            let mut cur = k;
+            for round in 0..5 {
+                let (nk, nrms) = refine_geometric(a.points.iter().copied(), cur, MAX_ITER).unwrap();
+                eprintln!("DBG restart {} cost {:.9e} kernel rms {:e} {:?}", round, refe::geometric_cost(&pts, &to_ref(nk)), nrms, nk);
+                cur = nk;
+            }
+            let (_, rms0) = refine_geometric(a.points.iter().copied(), k, 0).unwrap();
+            eprintln!("DBG kernel-rms at k {:e} -> kernel cost {:.9e}; ref cost at k {:.9e}; ref opt {:.9e}", rms0, (rms0 as f64).powi(2)*pts.len() as f64, k_cost, refe::geometric_cost(&pts, &refe::fit_geometric(&pts).unwrap()));
+            let r = refe::fit_geometric(&pts).unwrap();
+            {
+                let h = refe::normal_matrix(&pts, &r);
+                let c = mouthpose_tests::plane::centroid(&pts);
+                let sc = (pts.iter().map(|p| (p[0]-c[0]).powi(2) + (p[1]-c[1]).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+                let d = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![sc, sc, sc, sc, 1.0]));
+                let hs = &d * &h * &d;
+                let ev = hs.clone().symmetric_eigen().eigenvalues;
+                eprintln!("DBG scale {} eig(H scaled) {:?} cond {:e}", sc, ev.as_slice(), ev.max()/ev.min());
+                let inv = h.clone().try_inverse().unwrap();
+                eprintln!("DBG sqrt(Hinv diag)*sigma {:?}", (0..5).map(|i| (inv[(i,i)] * 0.45f64.powi(2)).sqrt()).collect::<Vec<_>>());
+            }
+            let r32 = Ellipse2 { centre_mm: r.centre_mm.map(|v| v as f32), semi_major_mm: r.semi_major_mm as f32, semi_minor_mm: r.semi_minor_mm as f32, angle_rad: r.angle_rad as f32 };
+            let (_, rmsr) = refine_geometric(a.points.iter().copied(), r32, 0).unwrap();
+            eprintln!("DBG kernel cost at ref optimum {:.9e} n={}", (rmsr as f64).powi(2)*pts.len() as f64, pts.len());
+            let start = fit_direct(a.points.iter().copied()).unwrap();
+            for it in [1u32, 2, 5, 10, 20, 50, 100, 1000] {
+                let (e, rms) = refine_geometric(a.points.iter().copied(), start, it).unwrap();
+                eprintln!("DBG iters {} true cost {:.9e} kernel cost {:.9e}", it, refe::geometric_cost(&pts, &to_ref(e)), (rms as f64).powi(2)*pts.len() as f64);
+            }
+        }
+        prop_assert!(k_cost <= cost + slack, "cost {:e} > optimum {:e} + {:e}; kernel {:?} ref {:?}", k_cost, cost, slack, ke, r);
+        let d = differences(&ke, &r);
+        if d[1] > tol[1] {
+            let h = refe::normal_matrix(&pts, &r);
+            let inv = h.clone().try_inverse().unwrap();
+            eprintln!("DBG n={} cost_ref={:e} cost_k={:e} slack={:e} tol={:?}", pts.len(), cost, k_cost, slack, tol);
+            eprintln!("DBG Hinv diag {:?}", (0..5).map(|i| inv[(i,i)]).collect::<Vec<_>>());
+            let dp = nalgebra::DVector::from_vec(vec![ke.centre_mm[0]-r.centre_mm[0], ke.centre_mm[1]-r.centre_mm[1], ke.semi_major_mm-r.semi_major_mm, ke.semi_minor_mm-r.semi_minor_mm, ke.angle_rad-r.angle_rad]);
+            eprintln!("DBG quadratic model excess dp^T H dp = {:e}, actual excess {:e}", (dp.transpose() * &h * &dp)[(0,0)], k_cost - cost);
+            eprintln!("DBG truth {:?} ref {:?} kern {:?}", a.truth, r, ke);
+            // cost along the segment ref -> kernel
+            for i in 0..=10 { let t = i as f64 / 10.0; let e = Ellipse { centre_mm: [r.centre_mm[0] + t*(ke.centre_mm[0]-r.centre_mm[0]), r.centre_mm[1] + t*(ke.centre_mm[1]-r.centre_mm[1])], semi_major_mm: r.semi_major_mm + t*(ke.semi_major_mm-r.semi_major_mm), semi_minor_mm: r.semi_minor_mm + t*(ke.semi_minor_mm-r.semi_minor_mm), angle_rad: r.angle_rad + t*(ke.angle_rad-r.angle_rad)}; eprintln!("DBG t={} cost={:.12e}", t, refe::geometric_cost(&pts, &e)); }
+        }
+        for i in 0..5 {
+            prop_assert!(d[i] <= tol[i], "param {}: |d| = {:e} > {:e}; kernel {:?} ref {:?}", i, d[i], tol[i], ke, r);
+        }
+        let rms_ref = (k_cost / pts.len() as f64).sqrt();
+        let rms_tol = residual_slack(r.semi_major_mm) + FIT2D_RMS_REL * rms_ref;
+        prop_assert!((f64::from(rms) - rms_ref).abs() <= rms_tol, "rms {} vs {}", rms, rms_ref);
+    }
+
+    /// The paper's conic fit, when it returns an ellipse, refines to the same optimum.
+    #[test]
+    fn refinement_from_the_paper_conic_agrees(a in arc()) {
+        let pts = all_to_f64(&a.points);
+        match fit_conic_paper(a.points.iter().copied()) {
+            Err(Error::Degenerate(Degeneracy::NotAnEllipse)) => {}
+            Err(e) => prop_assert!(false, "unexpected error {:?}", e),
+            Ok(start) => {
+                let (r, cost, slack, _) = reference_with_tolerances(&pts);
+                let (k, _) = refine_geometric(a.points.iter().copied(), start, MAX_ITER).unwrap();
+                let k_cost = refe::geometric_cost(&pts, &to_ref(k));
+                prop_assert!(k_cost <= cost + slack, "cost {:e} > {:e} + {:e}: {:?} vs {:?}", k_cost, cost, slack, k, r);
+            }
+        }
+    }
+
+    /// On noise-free arcs the direct fit and the paper's conic are exact (to f32).
+    #[test]
+    fn algebraic_fits_are_exact_on_exact_points(a in arc().prop_filter("noise-free", |a| a.sigma == 0.0)) {
+        let pts = all_to_f64(&a.points);
+        let n = pts.len() as f64;
+        for (name, fit) in [("direct", fit_direct(a.points.iter().copied())), ("paper", fit_conic_paper(a.points.iter().copied()))] {
+            let e = to_ref(fit.unwrap());
+            let rms = (refe::geometric_cost(&pts, &e) / n).sqrt();
+            prop_assert!(rms <= ALGEBRAIC_EXACT_REL * a.truth.semi_major_mm + FIT2D_RESIDUAL_MM, "{}: rms {:e}; {:?} vs {:?}", name, rms, e, a.truth);
+        }
+    }
+
+    /// The kernel's foot-point distance equals the exact one within its documented accuracy
+    /// (points up to twice the semi-major axis from the centre, aspect up to 5:1).
+    #[test]
+    fn signed_distance_matches_exact_foot_points(
+        e in ellipse(0.2..1.0),
+        q in (0.0..2.0f64, -PI..PI),
+    ) {
+        let e32 = Ellipse2 {
+            centre_mm: e.centre_mm.map(|v| v as f32),
+            semi_major_mm: e.semi_major_mm as f32,
+            semi_minor_mm: e.semi_minor_mm as f32,
+            angle_rad: e.angle_rad as f32,
+        };
+        let er = to_ref(e32);
+        let p = [er.centre_mm[0] + q.0 * er.semi_major_mm * q.1.cos(), er.centre_mm[1] + q.0 * er.semi_major_mm * q.1.sin()];
+        let p32 = [p[0] as f32, p[1] as f32];
+        let (_, d) = refe::foot_point(&er, p32.map(f64::from));
+        let k = f64::from(e32.signed_distance_mm(p32));
+        let tol = ELLIPSE_FOOT_REL * er.semi_major_mm + FIT2D_PARAM_FLOOR;
+        prop_assert!((k - d).abs() <= tol, "distance {} vs exact {} (|d| = {:e} > {:e})", k, d, (k - d).abs(), tol);
+        prop_assert!((f64::from(e32.distance_mm(p32)) - d.abs()).abs() <= tol);
+    }
+
+    /// Translating or rotating the points moves the ellipse with them; permuting them does
+    /// not matter.
+    #[test]
+    fn translation_rotation_and_permutation(
+        a in arc(),
+        t in (-50.0..50.0f64, -50.0..50.0f64),
+        alpha in -PI..PI,
+        seed in any::<u64>(),
+    ) {
+        let pts = all_to_f64(&a.points);
+        let (s, c) = alpha.sin_cos();
+        let moved32 = all_to_f32(&pts.iter().map(|p| [c * p[0] - s * p[1] + t.0, s * p[0] + c * p[1] + t.1]).collect::<Vec<_>>());
+        let moved = all_to_f64(&moved32);
+        let mut perm = a.points.clone();
+        let mut st = seed | 1;
+        for i in (1..perm.len()).rev() {
+            st = st.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            perm.swap(i, (st >> 33) as usize % (i + 1));
+        }
+        let (r1, _, _, tol1) = reference_with_tolerances(&pts);
+        let (r2, _, _, tol2) = reference_with_tolerances(&moved);
+        let k1 = to_ref(kernel_fit(&a.points).unwrap().0);
+        let k2 = to_ref(kernel_fit(&moved32).unwrap().0);
+        let kp = to_ref(kernel_fit(&perm).unwrap().0);
+        let m1 = k1.transformed(alpha, [t.0, t.1]);
+        let rm1 = r1.transformed(alpha, [t.0, t.1]);
+        let d = differences(&m1, &k2);
+        let dr = differences(&rm1, &r2);
+        let tc1 = tol1[0].max(tol1[1]) * std::f64::consts::SQRT_2;
+        for i in 0..5 {
+            let t1 = if i < 2 { tc1 } else { tol1[i] };
+            prop_assert!(d[i] <= t1 + tol2[i] + dr[i], "moved param {}: {:e}; {:?} vs {:?}", i, d[i], m1, k2);
+        }
+        let dp = differences(&k1, &kp);
+        for i in 0..5 {
+            prop_assert!(dp[i] <= 2.0 * tol1[i], "permuted param {}: {:e}", i, dp[i]);
+        }
+    }
+
+    /// Too few, coincident, collinear and non-finite inputs are typed errors for every fit.
+    #[test]
+    fn degenerate_inputs_are_typed_errors(
+        at in (-150.0..150.0f64, -150.0..150.0f64),
+        dir in -PI..PI,
+        n in 5usize..100,
+    ) {
+        let start = Ellipse2 { centre_mm: [at.0 as f32, at.1 as f32], semi_major_mm: 12.0, semi_minor_mm: 6.0, angle_rad: 0.3 };
+        for k in 0..5usize {
+            let few: Vec<[f32; 2]> = (0..k).map(|i| start.point_at(i as f32)).collect();
+            for (name, got) in [
+                ("direct", fit_direct(few.iter().copied()).map(|_| ())),
+                ("paper", fit_conic_paper(few.iter().copied()).map(|_| ())),
+                ("refine", refine_geometric(few.iter().copied(), start, MAX_ITER).map(|_| ())),
+            ] {
+                prop_assert!(matches!(got, Err(Error::TooFewPoints { .. })), "{} with {} points: {:?}", name, k, got);
+            }
+        }
+        for (kind, pts) in degenerate_2d(n, [at.0, at.1], dir) {
+            let pts = all_to_f32(&pts);
+            let want = if kind == "coincident" { Degeneracy::Coincident } else { Degeneracy::Collinear };
+            prop_assert_eq!(fit_direct(pts.iter().copied()).unwrap_err(), Error::Degenerate(want), "direct {}", kind);
+            prop_assert_eq!(fit_conic_paper(pts.iter().copied()).unwrap_err(), Error::Degenerate(want), "paper {}", kind);
+            prop_assert_eq!(refine_geometric(pts.iter().copied(), start, MAX_ITER).unwrap_err(), Error::Degenerate(want), "refine {}", kind);
+        }
+        let mut bad: Vec<[f32; 2]> = (0..n).map(|i| start.point_at(i as f32)).collect();
+        bad[n / 2][0] = f32::INFINITY;
+        prop_assert_eq!(fit_direct(bad.iter().copied()).unwrap_err(), Error::NonFiniteInput);
+        prop_assert_eq!(fit_conic_paper(bad.iter().copied()).unwrap_err(), Error::NonFiniteInput);
+        prop_assert_eq!(refine_geometric(bad.iter().copied(), start, MAX_ITER).unwrap_err(), Error::NonFiniteInput);
+    }
+}
+
+/// Conic round trip: `from_conic(to_conic(e)) == e` for a fixed set of shapes, and a
+/// hyperbola is refused.
+#[test]
+fn conic_round_trip() {
+    for (x, y, a, b, t) in [
+        (0.0, 0.0, 10.0, 5.0, 0.0),
+        (30.0, -20.0, 25.0, 9.0, 1.2),
+        (-5.0, 7.0, 8.0, 7.5, -0.7),
+    ] {
+        let e = Ellipse2 {
+            centre_mm: [x, y],
+            semi_major_mm: a,
+            semi_minor_mm: b,
+            angle_rad: t,
+        };
+        let back = Ellipse2::from_conic(e.to_conic()).unwrap();
+        let d = differences(&to_ref(back), &to_ref(e));
+        assert!(
+            d.iter().take(4).all(|v| *v < 1e-3) && d[4] < 1e-4,
+            "{back:?} vs {e:?}"
+        );
+        let q = refe::ellipse_from_conic(e.to_conic().map(f64::from)).unwrap();
+        assert!(
+            differences(&q, &to_ref(e)).iter().all(|v| *v < 1e-3),
+            "{q:?}"
+        );
+    }
+    assert_eq!(
+        Ellipse2::from_conic([1.0, 0.0, -1.0, 0.0, 0.0, -1.0]).unwrap_err(),
+        Error::Degenerate(Degeneracy::NotAnEllipse)
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(128), ..ProptestConfig::default() })]
+
+    /// Exactly five points spread around an ellipse: the conic through them is that ellipse,
+    /// and both algebraic fits return it.
+    #[test]
+    fn exactly_five_points_give_their_ellipse(
+        e in ellipse(0.3..0.9),
+        t0 in -PI..PI,
+        jitter in prop::collection::vec(-0.3..0.3f64, 5),
+    ) {
+        let pts32 = all_to_f32(&(0..5).map(|i| e.point_at(t0 + i as f64 * TAU / 5.0 + jitter[i])).collect::<Vec<_>>());
+        let pts = all_to_f64(&pts32);
+        for (name, fit) in [("direct", fit_direct(pts32.iter().copied())), ("paper", fit_conic_paper(pts32.iter().copied()))] {
+            let k = to_ref(fit.unwrap());
+            let rms = (refe::geometric_cost(&pts, &k) / 5.0).sqrt();
+            prop_assert!(rms <= ALGEBRAIC_EXACT_REL * e.semi_major_mm + FIT2D_RESIDUAL_MM, "{}: rms {:e}", name, rms);
+        }
+    }
+}
