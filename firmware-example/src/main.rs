@@ -7,15 +7,15 @@
 //! - `selftest` (default under QEMU): exit with the self-test's status.
 //! - `bench [N]`: measure N frames (default 4), see [`measure`]; then exit.
 //! - `serve` (always on a real board, unless feature `bench`): the main loop, bytes from
-//!   USART1 to the [`hook::Hook`] and its replies back to USART1 (an echo until the kernel's
-//!   `service` is wired in: `hook.rs`).
+//!   USART1 to the kernel's `service::Service` (the [`hook::Hook`]) and its replies back to
+//!   USART1, with the instructions (QEMU) or cycles (board) each streamed frame cost logged.
 //! - `fault` / `panic`: provoke a HardFault / a panic, to check that both end the run.
 //!
 //! Under QEMU the mode is the semihosting command line (`cargo run --release -- bench 8`).
 //!
-//! Memory: the 80 KiB voxel grid (4,096 cells) and the 4 KiB RX queue are zero-initialised
-//! statics (`.bss`); the stack has the bottom 32 KiB of SRAM to itself, so that an overflow
-//! faults (`memory.x`).
+//! Memory: the 80 KiB voxel grid (4,096 cells by default, [`GRID_CELLS`]), the service's
+//! buffers and the 4 KiB RX queue are zero-initialised statics (`.bss`); the stack has the
+//! bottom 32 KiB of SRAM to itself, so that an overflow faults (`memory.x`).
 #![no_std]
 #![no_main]
 #![deny(unsafe_op_in_unsafe_fn)]
@@ -41,19 +41,36 @@ mod stack;
 mod synth;
 
 use cortex_m_rt::entry;
+use mouthpose_kernel::service::Service;
 use mouthpose_kernel::voxel::Voxel;
 use mouthpose_kernel::Estimator;
-use static_cell::ConstStaticCell;
+use static_cell::{ConstStaticCell, StaticCell};
 use stm32f4::stm32f405 as pac;
 
 use board::Usart1;
 use fault::{exit, Exit};
 use hook::Hook;
 
-/// Voxel grid capacity, cells: 4,096 x 20 bytes = 80 KiB of SRAM. The self-test frame fills
-/// about 2,200 of them (54 %); a frame with more distinct voxels than fit is reported by the
-/// kernel as `Error::CapacityExceeded`, never truncated silently.
-pub const GRID_CELLS: usize = 4096;
+/// Voxel grid capacity, cells: 4,096 x 20 bytes = 80 KiB of SRAM by default; the build
+/// variable `MOUTHPOSE_FW_GRID_CELLS` changes it (`build.rs`; the sizes table in
+/// `docs/BENCHMARKS.md` was made with it). The self-test frame fills about 2,200 cells (54 %
+/// of 4,096); a frame with more distinct voxels than fit is reported by the kernel as
+/// `Error::CapacityExceeded`, never truncated silently.
+pub const GRID_CELLS: usize = parse_cells(env!("MOUTHPOSE_FW_GRID_CELLS"));
+
+/// `MOUTHPOSE_FW_GRID_CELLS` as a number (`build.rs` has checked that it is one).
+const fn parse_cells(s: &str) -> usize {
+    let b = s.as_bytes();
+    let mut i = 0;
+    let mut n = 0usize;
+    while i < b.len() {
+        assert!(b[i].is_ascii_digit(), "MOUTHPOSE_FW_GRID_CELLS: digits only");
+        n = n * 10 + (b[i] - b'0') as usize;
+        i += 1;
+    }
+    assert!(n > 0, "MOUTHPOSE_FW_GRID_CELLS must be positive");
+    n
+}
 
 /// The voxel grid as this firmware stores it: one static array, lent to the self-test's and
 /// the bench's estimator, then handed to the hook for good.
@@ -69,6 +86,11 @@ pub type Est<'a> = Estimator<&'a mut Grid>;
 
 /// The voxel grid's storage.
 static VOXELS: ConstStaticCell<Grid> = ConstStaticCell::new([Voxel::EMPTY; GRID_CELLS]);
+
+/// The protocol service that `serve` runs, over the static grid. In a `StaticCell` (`.bss`,
+/// built in place at run time) rather than on `main`'s stack: its 1 KiB receive and 256-byte
+/// transmit buffers then show in the static RAM figures.
+static SERVICE: StaticCell<Service<&'static mut Grid>> = StaticCell::new();
 
 /// Bytes moved from the RX queue to the hook at a time.
 const CHUNK_BYTES: usize = 64;
@@ -119,15 +141,17 @@ fn main() -> ! {
 
     let mut uart = Usart1::new(dp.USART1, &dp.RCC, &dp.GPIOA);
     // ---- HOOK -------------------------------------------------------------------------------
-    // The one place to change when `mouthpose_kernel::service` exists (see `hook.rs`):
-    //     let mut hook = Service::from_storage(voxels, hook::IDENTITY);
-    let mut hook = hook::Echo::new(voxels);
+    // The kernel's protocol service on the same static grid (see `hook.rs`).
+    let hook = SERVICE.init_with(|| Service::from_storage(voxels, hook::IDENTITY));
     // -----------------------------------------------------------------------------------------
     defmt::info!(
-        "serve: USART1 {=u32} baud, waiting for the host",
-        board::BAUD
+        "serve: USART1 {=u32} baud, kernel service (protocol {=u16}, board {=str}, {=usize} voxel cells), waiting for the host",
+        board::BAUD,
+        mouthpose_kernel::wire::PROTOCOL_VERSION,
+        hook::IDENTITY.board,
+        GRID_CELLS
     );
-    serve(&mut uart, &mut hook)
+    serve(&mut uart, hook, &counters)
 }
 
 /// The self-test on the borrowed grid, then the mode's own work. Returns (the self-test's
@@ -191,13 +215,39 @@ fn boot_checks(voxels: &mut Grid, mode: Mode, counters: &measure::Counters) -> b
 }
 
 /// The main loop: queued RX bytes to the hook, its replies to TX; sleeps while idle.
-fn serve(uart: &mut Usart1, hook: &mut impl Hook) -> ! {
+///
+/// Each call of the hook is timed ([`measure::Counters::fine`]: instructions under QEMU,
+/// cycles on a board) and a `serve: frame` line logs what each streamed frame cost, from the
+/// call that opened it to the one that produced its final reply (`EndFrame`: the estimate).
+/// Under QEMU (feature `semihosting`) interrupts are masked during each call, so that the RX
+/// interrupts of bytes arriving meanwhile do not count: QEMU's USART holds further input back
+/// while a received byte is unread (its `can_receive` is false while RXNE is set), so nothing
+/// is lost. On a board the RX interrupt must keep running (a frame's `finish` takes longer
+/// than the RX queue lasts at 921,600 baud), so the figure includes it.
+fn serve(uart: &mut Usart1, hook: &mut impl Hook, counters: &measure::Counters) -> ! {
     let mut chunk = [0u8; CHUNK_BYTES];
     let mut errors = uart.rx_errors();
+    let mut meter = measure::FrameMeter::new();
     loop {
         let n = uart.read_available(&mut chunk);
         if n > 0 {
-            hook.on_bytes(&chunk[..n], &mut |reply: &[u8]| uart.write_all(reply));
+            let before = hook.open_frame();
+            let mut sent = 0usize;
+            let mut call = || {
+                let t0 = counters.fine();
+                hook.on_bytes(&chunk[..n], &mut |reply: &[u8]| {
+                    sent += reply.len();
+                    uart.write_all(reply)
+                });
+                counters.fine().wrapping_sub(t0)
+            };
+            #[cfg(feature = "semihosting")]
+            let cost = cortex_m::interrupt::free(|_| call());
+            #[cfg(not(feature = "semihosting"))]
+            let cost = call();
+            if let Some(frame) = meter.on_call(before, hook.open_frame(), n, sent, cost) {
+                defmt::info!("serve: frame {}, {}", frame, stack::usage());
+            }
         }
         let now = uart.rx_errors();
         if now != errors {

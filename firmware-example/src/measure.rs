@@ -58,7 +58,7 @@ pub struct Counters {
 impl Counters {
     /// TIM2 (QEMU), or SysTick's low 32 bits on a real board (TIM2 counts the 84 MHz APB1
     /// timer clock there, which measures nothing useful here).
-    fn fine(&self) -> u32 {
+    pub fn fine(&self) -> u32 {
         #[cfg(feature = "semihosting")]
         {
             self.tim2.now()
@@ -216,4 +216,74 @@ fn breakdown(est: &mut Est<'_>, c: &Counters, scene: &OpenMouth) {
         "bench: libm::sqrtf {=u32} instructions per call (with the loop)",
         t6.wrapping_sub(t5) / CALLS
     );
+}
+
+/// What one frame streamed through the service cost (`serve` mode), from [`FrameMeter`].
+#[derive(Debug, Clone, Copy, defmt::Format)]
+pub struct FrameCost {
+    /// The frame's sequence number.
+    pub seq: u32,
+    /// Calls of the hook, from the one that opened the frame to the one that closed it.
+    pub calls: u32,
+    /// Bytes received in those calls (the frame's messages, and whatever shared their chunks).
+    pub bytes_in: u32,
+    /// Bytes sent in those calls (the final reply: `Result`, or the reason it was dropped).
+    pub bytes_out: u32,
+    /// Instructions (QEMU, TIM2) or cycles (board) spent in those calls.
+    pub instructions: u32,
+    /// Of which the last call: the one holding `EndFrame`, i.e. the estimate (`finish`), the
+    /// reply's encoding and its transmission.
+    pub last_call: u32,
+}
+
+/// Adds up the cost of the hook's calls frame by frame, using [`crate::hook::Hook::open_frame`]
+/// before and after each call. A frame whose `BeginFrame` and `EndFrame` arrive in the same
+/// call (only a frame of a few points can) is not reported.
+pub struct FrameMeter {
+    open: Option<FrameCost>,
+}
+
+impl FrameMeter {
+    /// No frame open.
+    pub const fn new() -> Self {
+        FrameMeter { open: None }
+    }
+
+    /// Records one call that took `cost` counts, received `bytes_in` and sent `bytes_out`;
+    /// returns the cost of the frame it closed, if it closed one.
+    pub fn on_call(
+        &mut self,
+        before: Option<u32>,
+        after: Option<u32>,
+        bytes_in: usize,
+        bytes_out: usize,
+        cost: u32,
+    ) -> Option<FrameCost> {
+        let (bytes_in, bytes_out) = (bytes_in as u32, bytes_out as u32);
+        if let Some(f) = self.open.as_mut() {
+            f.calls += 1;
+            f.bytes_in = f.bytes_in.saturating_add(bytes_in);
+            f.bytes_out = f.bytes_out.saturating_add(bytes_out);
+            f.instructions = f.instructions.saturating_add(cost);
+            f.last_call = cost;
+        }
+        let closed = if before.is_some() && after != before {
+            self.open.take()
+        } else {
+            None
+        };
+        if let Some(seq) = after {
+            if after != before {
+                self.open = Some(FrameCost {
+                    seq,
+                    calls: 1,
+                    bytes_in,
+                    bytes_out: 0,
+                    instructions: cost,
+                    last_call: cost,
+                });
+            }
+        }
+        closed
+    }
 }

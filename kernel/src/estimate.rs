@@ -107,6 +107,8 @@ impl QualityFlags {
     pub const BACKGROUND: u16 = 1 << 5;
     /// The given state disagrees with the geometry.
     pub const STATE_MISMATCH: u16 = 1 << 6;
+    /// Two independent estimates of the facing (inner contour, outer lip border) disagree.
+    pub const INCONSISTENT: u16 = 1 << 7;
 
     /// Is `flag` set?
     pub const fn has(self, flag: u16) -> bool {
@@ -114,7 +116,7 @@ impl QualityFlags {
     }
     /// Names of the set flags, for printing.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        const NAMES: [(u16, &str); 7] = [
+        const NAMES: [(u16, &str); 8] = [
             (QualityFlags::PARTIAL_CONTOUR, "partial_contour"),
             (QualityFlags::OCCLUDER, "occluder"),
             (QualityFlags::ONE_SIDED, "one_sided"),
@@ -122,6 +124,7 @@ impl QualityFlags {
             (QualityFlags::HIGH_RESIDUAL, "high_residual"),
             (QualityFlags::BACKGROUND, "background"),
             (QualityFlags::STATE_MISMATCH, "state_mismatch"),
+            (QualityFlags::INCONSISTENT, "inconsistent"),
         ];
         NAMES
             .into_iter()

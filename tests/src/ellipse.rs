@@ -300,6 +300,47 @@ pub fn normal_matrix(points: &[[f64; 2]], e: &Ellipse) -> DMatrix<f64> {
     j.transpose() * j
 }
 
+/// Levenberg-Marquardt on the orthogonal distances from a given `start` only (no other
+/// starts): the nearest local minimum downhill of `start`. Used to tell a local minimum from a
+/// point where a solver merely stopped.
+pub fn refine_from(points: &[[f64; 2]], start: &Ellipse) -> Result<Ellipse, RefError> {
+    let c = circle::check_spread(points, 5)?;
+    let local: Vec<[f64; 2]> = points.iter().map(|p| [p[0] - c[0], p[1] - c[1]]).collect();
+    let x0 = DVector::from_vec(vec![
+        start.centre_mm[0] - c[0],
+        start.centre_mm[1] - c[1],
+        start.semi_major_mm,
+        start.semi_minor_mm,
+        start.angle_rad,
+    ]);
+    let out = lm::minimise(x0, |x| model(&local, x), 1000).ok_or(RefError::Singular)?;
+    if !out.converged {
+        return Err(RefError::NotConverged);
+    }
+    let p = out.params;
+    Ok(Ellipse {
+        centre_mm: [p[0] + c[0], p[1] + c[1]],
+        semi_major_mm: p[2],
+        semi_minor_mm: p[3],
+        angle_rad: p[4],
+    }
+    .canonical())
+}
+
+/// The gradient `J^T r` of half the geometric cost at `e`, parameters `(xc, yc, a, b, angle)`:
+/// zero at a stationary point.
+pub fn cost_gradient(points: &[[f64; 2]], e: &Ellipse) -> DVector<f64> {
+    let x = DVector::from_vec(vec![
+        e.centre_mm[0],
+        e.centre_mm[1],
+        e.semi_major_mm,
+        e.semi_minor_mm,
+        e.angle_rad,
+    ]);
+    let (r, j) = model(points, &x).expect("a valid ellipse");
+    j.transpose() * r
+}
+
 /// Geometric ellipse fit (at least 5 points, not collinear or coincident).
 pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Ellipse, RefError> {
     let c = circle::check_spread(points, 5)?;

@@ -189,7 +189,9 @@ pub const ROTATION_EPS: f64 = 8.0;
 
 /// Tolerance of an orthonormality or determinant check on an `f32` rotation, in units of
 /// `f32::EPSILON`: a Gram-Schmidt frame in `f32` (normalise, project, normalise, cross) leaves
-/// `R^T R - I` at a few eps per entry; 16 eps.
+/// `R^T R - I` at a few eps per entry; 16 eps. When the frame's x axis comes from projecting a
+/// unit hint off the normal, the projection cancels and the error grows like
+/// `1 / |hint - (hint . n) n|`; the tests divide by that length.
 pub const ORTHONORMAL_EPS: f64 = 16.0;
 
 /// Euler-angle round-trip factor: angles recovered by `atan2`/`asin` from `f32` entries with
@@ -226,3 +228,15 @@ pub fn quadric_coeff_mm(kappa: f64, w_rms: f64) -> f64 {
 /// symmetric solver are products of plane rotations, each of which may add ~1 eps of length
 /// drift, and a 3x3 Jacobi solve applies a dozen or so: 16 eps.
 pub const UNIT_NORM_EPS: f64 = 16.0;
+
+/// Noise limit, relative to the semi-minor axis, of the domain where the kernel's single-start
+/// ellipse pipeline (direct fit, then geometric refinement) is required to reach the *global*
+/// geometric optimum (the reference takes the best of several starts).
+///
+/// This is a domain bound, not an accuracy allowance. Above it, on thin ellipses seen over half
+/// arcs, the geometric cost has further local minima and the direct fit can start in the wrong
+/// basin: measured with a = 9.5 mm, b = 2.95 mm, sigma = 0.45 mm (sigma/b = 0.15), 32 of 1000
+/// arcs ended in a local minimum up to 4 % costlier than the global one (semi-minor axis off by
+/// up to 1 mm), while 0 of 300 did at sigma/b <= 0.1. Everywhere, including above this limit,
+/// the refined result must still be a local minimum (see `fit_ellipse.rs`).
+pub const ELLIPSE_WELL_POSED_NOISE_REL: f64 = 0.1;

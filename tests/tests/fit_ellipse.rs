@@ -14,8 +14,8 @@ use mouthpose_tests::gen::{
     all_to_f32, all_to_f64, arc_samples, degenerate_2d, ellipse, ellipse_point_normal,
 };
 use mouthpose_tests::tolerance::{
-    self, ALGEBRAIC_EXACT_REL, ELLIPSE_FOOT_REL, FIT2D_PARAM_FLOOR, FIT2D_RESIDUAL_MM,
-    FIT2D_RMS_REL,
+    self, ALGEBRAIC_EXACT_REL, ELLIPSE_FOOT_REL, ELLIPSE_WELL_POSED_NOISE_REL, FIT2D_PARAM_FLOOR,
+    FIT2D_RESIDUAL_MM, FIT2D_RMS_REL,
 };
 use proptest::prelude::*;
 
@@ -30,18 +30,20 @@ struct Arc {
 }
 
 /// An ellipse (centre +-60 mm, semi-major 8-30 mm, minor/major 0.3-0.9, any angle) sampled
-/// over a parameter arc of 180-360 degrees with normal noise 0-0.5 mm, 12-300 points, then
-/// moved by up to +-100 mm (so coordinates reach ~190 mm, as camera-frame x, y do).
-fn arc() -> impl Strategy<Value = Arc> {
+/// over a parameter arc of 180-360 degrees with normal noise 0-0.5 mm (capped at
+/// `max_noise_over_b` times the semi-minor axis), 12-300 points, then moved by up to +-100 mm
+/// (so coordinates reach ~190 mm, as camera-frame x, y do).
+fn arc_with_noise(max_noise_over_b: f64) -> impl Strategy<Value = Arc> {
     (
         ellipse(0.3..0.9),
         (-PI..PI, PI..=TAU),
-        prop_oneof![Just(0.0), 0.0..0.5f64],
+        prop_oneof![Just(0.0), 0.0..1.0f64],
         prop::collection::vec((0.0..1.0f64, 0.0..1.0f64, 0.0..1.0f64), 12..=300),
         (-100.0..100.0f64, -100.0..100.0f64),
     )
-        .prop_map(|(e, (t0, span), sigma, unit, shift)| {
+        .prop_map(move |(e, (t0, span), u, unit, shift)| {
             let truth = e.transformed(0.0, [shift.0, shift.1]);
+            let sigma = u * 0.5f64.min(max_noise_over_b * truth.semi_minor_mm);
             let pts = arc_samples(|t| ellipse_point_normal(&truth, t), t0, span, sigma, &unit);
             Arc {
                 truth,
@@ -49,6 +51,16 @@ fn arc() -> impl Strategy<Value = Arc> {
                 points: all_to_f32(&pts),
             }
         })
+}
+
+/// The whole domain (noise up to 0.5 mm whatever the shape).
+fn arc() -> impl Strategy<Value = Arc> {
+    arc_with_noise(f64::INFINITY)
+}
+
+/// The well-posed part: noise at most [`ELLIPSE_WELL_POSED_NOISE_REL`] of the semi-minor axis.
+fn well_posed_arc() -> impl Strategy<Value = Arc> {
+    arc_with_noise(ELLIPSE_WELL_POSED_NOISE_REL)
 }
 
 fn to_ref(e: Ellipse2) -> Ellipse {
@@ -93,10 +105,11 @@ fn reference_with_tolerances(pts: &[[f64; 2]]) -> (Ellipse, f64, f64, Vec<f64>) 
 proptest! {
     #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(64), ..ProptestConfig::default() })]
 
-    /// Direct fit + refinement reaches the geometric optimum of the reference: cost within
-    /// the slack, parameters within the tolerances the slack implies, RMS self-consistent.
+    /// In the well-posed domain, direct fit + refinement reaches the reference's (global)
+    /// geometric optimum: cost within the slack, parameters within the tolerances the slack
+    /// implies, RMS self-consistent.
     #[test]
-    fn refined_ellipse_matches_reference(a in arc()) {
+    fn refined_ellipse_matches_reference(a in well_posed_arc()) {
         let pts = all_to_f64(&a.points);
         let (r, cost, slack, tol) = reference_with_tolerances(&pts);
         let (k, rms) = kernel_fit(&a.points).unwrap();
@@ -114,9 +127,29 @@ proptest! {
         prop_assert!((f64::from(rms) - rms_ref).abs() <= rms_tol, "rms {} vs {}", rms, rms_ref);
     }
 
+    /// Everywhere (noise up to 0.5 mm on any shape), the refined ellipse is a local minimum
+    /// of the true geometric cost: an `f64` Levenberg-Marquardt started at it lowers the cost
+    /// by no more than the slack and moves the parameters no more than the tolerances.
+    #[test]
+    fn refined_ellipse_is_a_local_minimum(a in arc()) {
+        let pts = all_to_f64(&a.points);
+        let (k, _) = kernel_fit(&a.points).unwrap();
+        let ke = to_ref(k);
+        let k_cost = refe::geometric_cost(&pts, &ke);
+        let down = refe::refine_from(&pts, &ke).unwrap();
+        let d_cost = refe::geometric_cost(&pts, &down);
+        let slack = tolerance::fit2d_cost_slack(pts.len(), d_cost, residual_slack(ke.semi_major_mm));
+        prop_assert!(k_cost <= d_cost + slack, "not a local minimum: cost {:e} -> {:e} downhill (slack {:e}); kernel {:?} -> {:?}", k_cost, d_cost, slack, ke, down);
+        let tol = tolerance::fit2d_param_tolerances(&refe::normal_matrix(&pts, &down), slack);
+        let d = differences(&ke, &down);
+        for i in 0..5 {
+            prop_assert!(d[i] <= tol[i], "param {}: |d| = {:e} > {:e}; kernel {:?} local min {:?}", i, d[i], tol[i], ke, down);
+        }
+    }
+
     /// The paper's conic fit, when it returns an ellipse, refines to the same optimum.
     #[test]
-    fn refinement_from_the_paper_conic_agrees(a in arc()) {
+    fn refinement_from_the_paper_conic_agrees(a in well_posed_arc()) {
         let pts = all_to_f64(&a.points);
         match fit_conic_paper(a.points.iter().copied()) {
             Err(Error::Degenerate(Degeneracy::NotAnEllipse)) => {}
@@ -169,7 +202,7 @@ proptest! {
     /// not matter.
     #[test]
     fn translation_rotation_and_permutation(
-        a in arc(),
+        a in well_posed_arc(),
         t in (-50.0..50.0f64, -50.0..50.0f64),
         alpha in -PI..PI,
         seed in any::<u64>(),

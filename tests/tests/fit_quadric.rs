@@ -238,13 +238,27 @@ proptest! {
 proptest! {
     #![proptest_config(ProptestConfig { cases: mouthpose_tests::gen::cases(128), ..ProptestConfig::default() })]
 
-    /// Exactly six points in general position (design condition number below 100): the
-    /// quadric interpolates them, so RMSE and MAE vanish to rounding.
+    /// Exactly six points in general position (a jittered centre-plus-pentagon layout, design
+    /// condition number below 100): the quadric interpolates them, so RMSE and MAE vanish to
+    /// rounding. (Six points on one conic would be singular; the centre point prevents that.)
     #[test]
     fn exactly_six_points_are_interpolated(
         o in (-100.0..100.0f32, -100.0..100.0f32, 250.0..450.0f32),
-        uv in prop::collection::vec((-20.0..20.0f32, -20.0..20.0f32, -3.0..3.0f32), 6),
+        radius in 5.0..20.0f32,
+        jitter in prop::collection::vec((-0.3..0.3f32, 0.7..1.3f32, -3.0..3.0f32), 6),
     ) {
+        let uv: Vec<(f32, f32, f32)> = jitter
+            .iter()
+            .enumerate()
+            .map(|(i, &(da, dr, w))| {
+                if i == 5 {
+                    (da * radius * 0.3, (dr - 1.0) * radius, w)
+                } else {
+                    let t = i as f32 * std::f32::consts::TAU / 5.0 + da;
+                    (radius * dr * t.cos(), radius * dr * t.sin(), w)
+                }
+            })
+            .collect();
         let frame = Frame { origin_mm: [o.0, o.1, o.2], x: [1.0, 0.0, 0.0], y: [0.0, 1.0, 0.0], z: [0.0, 0.0, 1.0] };
         let pts: Vec<[f32; 3]> = uv.iter().map(|&(u, v, w)| [o.0 + u, o.1 + v, o.2 + w]).collect();
         let loc: Vec<[f64; 3]> = pts.iter().map(|p| local(&frame, *p)).collect();

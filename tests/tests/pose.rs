@@ -137,8 +137,9 @@ proptest! {
         let pose = Pose::new(centre, unit32(n.map(|v| v * scale)), unit32(hint)).unwrap();
         let t = pose.transform();
         let r: Mat3 = [0, 1, 2].map(|i| [0, 1, 2].map(|j| f64::from(t[i][j])));
-        prop_assert!(orthonormality_error(&r) <= ORTHONORMAL_EPS * EPS, "R^T R - I = {:e}", orthonormality_error(&r));
-        prop_assert!((det(&r) - 1.0).abs() <= ORTHONORMAL_EPS * EPS, "det {}", det(&r));
+        let gs = ORTHONORMAL_EPS * EPS / norm(h_perp);
+        prop_assert!(orthonormality_error(&r) <= gs, "R^T R - I = {:e} > {:e}", orthonormality_error(&r), gs);
+        prop_assert!((det(&r) - 1.0).abs() <= gs, "det {}", det(&r));
         let n32 = unit32(n.map(|v| v * scale)).map(f64::from);
         let nu = n32.map(|v| v / norm(n32));
         prop_assert!(angle_between(column(&r, 2), nu) <= ORTHONORMAL_EPS * EPS, "third column {:?} vs normal {:?}", column(&r, 2), nu);

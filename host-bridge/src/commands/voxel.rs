@@ -31,7 +31,7 @@ pub struct VoxelArgs {
 
 /// Runs `voxel`; returns the number of voxels written.
 pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
-    if !(args.voxel_mm > 0.0) {
+    if args.voxel_mm.is_nan() || args.voxel_mm <= 0.0 {
         bail!("--voxel {}: the voxel edge must be > 0 mm for down-sampling", args.voxel_mm);
     }
     let spec = InputSpec::resolve(&args.input, Prefer::Cloud)?;

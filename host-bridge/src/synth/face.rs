@@ -23,11 +23,12 @@
 //!   mentolabial sulcus (1.5-3.5 mm) and a chin prominence (1-4 mm).
 //! - **Lips**: bands between the inner boundary (contour or lip line) and the outer vermilion
 //!   border: upper vermilion height 5-9 mm, lower 7-12 mm at rest (thinned by a factor 0.8-0.95
-//!   when half-open and 0.55-0.8 when open), with a Cupid's bow on the upper border. Across each band the surface rises from the lip edge to a crest (at 30-50 % of
-//!   the band) that protrudes from the skin by 2-5 mm (upper) and 3-7 mm (lower, always at least
-//!   0.5 mm more), then falls smoothly back to the skin; the protrusion tapers to zero at the
-//!   corners. Mouth width corner to corner 40-55 mm (at least the opening's width + 6 mm, at
-//!   most 60 mm); a wide-open mouth pulls its corners in: opening width + 10-18 mm, 36-55 mm.
+//!   when half-open and 0.55-0.8 when open), with a Cupid's bow on the upper border. Across
+//!   each band the surface rises from the lip edge to a crest (at 30-50 % of the band) that
+//!   protrudes from the skin by 2-5 mm (upper) and 3-7 mm (lower, always at least 0.5 mm more),
+//!   then falls smoothly back to the skin; the protrusion tapers to zero at the corners. Mouth
+//!   width corner to corner 40-55 mm (at least the opening's width + 6 mm, at most 60 mm); a
+//!   wide-open mouth pulls its corners in: opening width + 10-18 mm, 36-55 mm.
 //! - **Inner contour** (half-open/open, [`Contour`]): a superellipse-based closed curve with
 //!   upper/lower exponents, an upper/lower size ratio, a tubercle dip, and 3rd/4th/6th radial
 //!   harmonics, from one of the named shapes of [`CONTOUR_SHAPES`]; then scaled to the exact
@@ -38,17 +39,17 @@
 //!   contour's mean depth is 0 and its least-squares plane is exactly the mouth plane.
 //! - **Closed mouth**: a lip line `Y = c (2X/W)^2 + dip (exp(-(X/4)^2) - 1)` of one of the named
 //!   shapes of [`LINE_SHAPES`], lying in a groove: the upper lip's crest is 1-2 mm in front of the
-//!   line (the lower lip's more). Its corners lie 3-8 mm deeper than its middle, following the
-//!   face's curvature.
+//!   line (the lower lip's more). Its corners lie about 3-12 mm deeper than its middle,
+//!   following the face's curvature.
 //! - **Inner wall** (inside the contour): the lip surface curls back, dropping 1-3 mm within
 //!   0.6-1.3 mm of the edge, then steeply (slope >= 5) into the mouth; seen obliquely it shows
 //!   inside the contour, 1-3 mm behind the edge.
 //! - **Cavity**: 4-8 mm behind the local lip edge at the rim, growing (as a smoothstep of
 //!   `1 - r`, `r` the normalised radius) to 15-40 mm behind at the centre (larger openings
-//!   deeper); upper incisors (in most open
-//!   mouths; a band 1-6 mm tall, 2-6 mm behind the edge, curving back along a 16-26 mm arch,
-//!   with notches between teeth), lower incisors (in about half), and a tongue with a median
-//!   groove and bumps (7-16 mm behind the edge at its top).
+//!   deeper); upper incisors (in most opening mouths; a band 1-6 mm tall, 2-6 mm behind the
+//!   edge, curving back along a 16-26 mm arch, with notches between teeth), lower incisors (in
+//!   about half), and a tongue with a median groove and bumps (7-16 mm behind the edge at its
+//!   top).
 //!
 //! The union of solids is the maximum of their heights, so [`FaceModel::surface`] returns the
 //! highest of the applicable parts and the part's [`Surface`] label.

@@ -24,10 +24,10 @@
 //! [`generate`] depends only on its [`SceneSpec`] and seed: all randomness comes from
 //! [`rand_chacha::ChaCha8Rng`] seeded with the scene seed (stream 0 for the scene, 1 for the
 //! mask, 2 for the sensor's scene-level draws, 1000 + k for the sensor's 16-row chunk k), and
-//! the result does not depend on the number of threads. [`run`] derives every scene's seed from the master seed, the
-//! scene's cell (state x perturbation) and its index in the cell ([`scene_seed`]), so a scene
-//! does not change when other cells or counts are added, and the scene seed recorded in
-//! `truth.json` regenerates that one scene.
+//! the result does not depend on the number of threads. [`run`] derives every scene's seed
+//! from the master seed, the scene's cell (state x perturbation) and its index in the cell
+//! ([`scene_seed`]), so a scene does not change when other cells or counts are added, and the
+//! scene seed recorded in `truth.json` regenerates that one scene.
 //!
 //! # Timing
 //! In a release build one scene (default range 200-350 mm) takes about 30 ms of CPU time:
@@ -146,7 +146,7 @@ impl PoorSeg {
 pub enum Perturb {
     /// Clean mask, no spoon.
     None,
-    /// Poor segmentation, mode drawn per scene ([`PoorSeg::Any`]).
+    /// Poor segmentation: erode, dilate or leak, drawn per scene.
     #[value(name = "poor-seg", alias = "poor_seg")]
     PoorSeg,
     /// A spoon in front of the lower lip.

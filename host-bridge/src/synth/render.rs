@@ -10,9 +10,10 @@
 //!   plus the nose's box), sphere tracing with the conservative step `g / (|e_z| + L |e_xy|)`
 //!   (`g` = ray height above the surface, `e` = ray direction in the mouth frame, `L` = 3 a
 //!   bound on the surface slope away from cliffs), lengthened towards the secant root by at most
-//!   1.5 mm, then false position and bisection once the ray is below the surface; so the nearest hit is found,
-//!   occlusion (nose, lips over the cavity, the inner wall seen obliquely) is right to about
-//!   0.005 mm, and cliffs (teeth edges, the chin's underside) are found by bisection;
+//!   1.5 mm, then false position and bisection once the ray is below the surface; so the
+//!   nearest hit is found, occlusion (nose, lips over the cavity, the inner wall seen
+//!   obliquely) is right to about 0.005 mm, and cliffs (teeth edges, the chin's underside) are
+//!   found by bisection;
 //! - the spoon (analytic: ellipsoid, paraboloid food mound, box handle);
 //! - the background wall, a plane 500-1000 mm behind the mouth centre tilted up to 15 degrees;
 //!

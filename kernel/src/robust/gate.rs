@@ -9,7 +9,7 @@
 
 use crate::error::{Degeneracy, Error};
 use crate::fit::plane::{self, Plane, PlaneFit};
-use crate::geom::{cross, dot, normalize, sub, towards_camera};
+use crate::geom::{cross, dot, norm, normalize, sub, towards_camera};
 use crate::voxel::Voxel;
 
 /// Depth histogram bin, mm.
@@ -22,20 +22,75 @@ const GAP_BINS: usize = 6;
 /// A cluster holding at least this fraction of all points can be the face.
 const FACE_MIN_FRACTION: f32 = 0.15;
 
-/// The depth interval kept as the face, mm.
+/// The region kept as the mouth: a depth interval, then a sphere around the mouth, mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct DepthGate {
     pub z_min_mm: f32,
     pub z_max_mm: f32,
-    /// Points outside the gate.
+    /// Centre of the region of interest (after [`focus`]).
+    pub roi_centre_mm: [f32; 3],
+    /// Radius of the region of interest (infinite before [`focus`]).
+    pub roi_radius_mm: f32,
+    /// Points outside the depth interval.
     pub rejected: u32,
 }
 
 impl DepthGate {
     #[inline]
     pub fn contains(&self, p: [f32; 3]) -> bool {
-        p[2] >= self.z_min_mm && p[2] <= self.z_max_mm
+        p[2] >= self.z_min_mm
+            && p[2] <= self.z_max_mm
+            && (!self.roi_radius_mm.is_finite()
+                || norm(sub(p, self.roi_centre_mm)) <= self.roi_radius_mm)
     }
+}
+
+/// Mean-shift window for locating the mouth on the face surface, mm.
+const FOCUS_WINDOW_MM: f32 = 24.0;
+/// Mean-shift iterations.
+const FOCUS_ITERATIONS: usize = 10;
+/// Radius of the region of interest around the mouth, mm: a mouth is at most ~60 mm wide, a
+/// dilated mask adds a few mm, the cavity reaches 40 mm behind the lips.
+pub(crate) const ROI_RADIUS_MM: f32 = 42.0;
+
+/// Locates the mouth on the lip-ring plane by mean shift (a leaking mask drags skin and
+/// background along, but the mouth is the densest blob), restricts the gate to a sphere around
+/// it and refits the plane there. Bounded: [`FOCUS_ITERATIONS`] passes plus three refits.
+pub(crate) fn focus(cells: &[Voxel], gate: &mut DepthGate, ring: &PlaneFit) -> Result<PlaneFit, Error> {
+    let plane = ring.plane;
+    let on_plane = |p: &[f32; 3]| gate.contains(*p) && plane.signed_distance_mm(*p).abs() < PLANE_BAND_MM;
+    let mut centre = plane.point_mm;
+    for _ in 0..FOCUS_ITERATIONS {
+        let (mut sum, mut n) = ([0.0f32; 3], 0u32);
+        for p in cells.iter().map(|c| c.centroid_mm()).filter(on_plane) {
+            let d = sub(p, centre);
+            if norm(d) <= FOCUS_WINDOW_MM {
+                sum = [sum[0] + d[0], sum[1] + d[1], sum[2] + d[2]];
+                n += 1;
+            }
+        }
+        if n == 0 {
+            break;
+        }
+        let step = [sum[0] / n as f32, sum[1] / n as f32, sum[2] / n as f32];
+        centre = [centre[0] + step[0], centre[1] + step[1], centre[2] + step[2]];
+        if norm(step) < 0.05 {
+            break;
+        }
+    }
+    gate.roi_centre_mm = centre;
+    gate.roi_radius_mm = ROI_RADIUS_MM;
+    let g = *gate;
+    let gated = || cells.iter().map(|c| c.centroid_mm()).filter(move |p| g.contains(*p));
+    let mut plane = ring.plane;
+    let mut fit = None;
+    for band in [PLANE_BAND_MM + 1.0, PLANE_BAND_MM, PLANE_BAND_MM] {
+        let p = plane;
+        let f = plane::fit_tls(gated().filter(move |q| p.signed_distance_mm(*q).abs() < band))?;
+        plane = f.plane;
+        fit = Some(f);
+    }
+    fit.ok_or(Error::Degenerate(Degeneracy::NoSurface))
 }
 
 /// Finds the face's depth interval. O(points + BINS), 512 bytes of stack.
@@ -112,10 +167,12 @@ pub(crate) fn depth_gate(cells: &[Voxel]) -> Result<DepthGate, Error> {
         z >= z_min_mm && z <= z_max_mm
     });
     let kept = kept.count() as u32;
-    debug_assert!(kept >= count.min(kept));
+    let _ = count;
     Ok(DepthGate {
         z_min_mm,
         z_max_mm,
+        roi_centre_mm: [0.0; 3],
+        roi_radius_mm: f32::INFINITY,
         rejected: n - kept,
     })
 }

@@ -26,7 +26,7 @@ use crate::fit::circle::{self, Circle2};
 use crate::fit::ellipse::{self, Ellipse2};
 use crate::fit::quadric::{self, FitMetrics, QuadricSurface};
 use crate::geom::{dot, normalize, towards_camera, Frame};
-use crate::pose::Pose;
+use crate::pose::{angle_between_rad, Pose};
 use crate::state::{self, MouthState, StateEvidence, StatePolicy, StateSource};
 use crate::voxel::Voxel;
 use contour::{Contour, Normaliser, Side, BEHIND_MM, BINS, FRONT_MM};
@@ -34,6 +34,10 @@ use gate::DepthGate;
 
 /// Points this far behind the lip surface are oral cavity, mm.
 const CAVITY_MM: f32 = BEHIND_MM + 0.5;
+/// Inner-contour and outer-border normals further apart than this are inconsistent (10°).
+const INNER_OUTER_MAX_RAD: f32 = 0.1745;
+/// Behind-the-surface limits of the successive lip-surface refits, mm.
+const SURFACE_BEHIND_SCHEDULE_MM: [f32; 4] = [3.0, 2.0, 1.5, 1.5];
 /// Iteration cap of the geometric ellipse/circle refinements.
 const REFINE_MAX_ITER: u32 = 25;
 /// Contour points farther than this from the fitted curve are trimmed (or 3 RMS), mm.
@@ -75,7 +79,9 @@ impl Analysis {
 /// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes.
 pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     let gate = gate::depth_gate(cells)?;
+    let mut gate = gate;
     let ring = gate::ransac_plane(cells, &gate)?;
+    let ring = gate::focus(cells, &mut gate, &ring)?;
     let v = ring.eigenvalues_mm2;
     // Mouth width direction: the ring's largest spread if it is clearly elongated, else the
     // camera's x axis projected into the plane. Sign: towards camera +x.
@@ -100,10 +106,12 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
         pts().filter(|p| libm::fabsf(frame.to_local(*p)[2]) < band),
         &frame,
     )?;
-    for _ in 0..3 {
+    // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
+    // the inner lip wall stop pulling the lip surface back into the opening.
+    for behind in SURFACE_BEHIND_SCHEDULE_MM {
         let s = surface;
         (surface, metrics) = quadric::fit_surface(
-            pts().filter(|p| (-BEHIND_MM..=FRONT_MM).contains(&s.residual_mm(*p))),
+            pts().filter(|p| (-behind..=FRONT_MM).contains(&s.residual_mm(*p))),
             &frame,
         )?;
     }
@@ -448,7 +456,7 @@ pub(crate) fn estimate(
             if source == StateSource::Given && state::classify(&r.evidence) != state {
                 flags |= QualityFlags::STATE_MISMATCH;
             }
-            open_estimate(cells, &a, r, state, source, flags, counts, contour_sink)
+            open_estimate(cells, &a, r, (state, source), flags, counts, contour_sink)
         }
         None => closed_estimate(cells, &a, source, flags, counts, contour_sink),
     }
@@ -458,8 +466,7 @@ fn open_estimate(
     cells: &[Voxel],
     a: &Analysis,
     mut r: ContourResult,
-    state: MouthState,
-    source: StateSource,
+    (state, source): (MouthState, StateSource),
     mut flags: u16,
     counts: PointCounts,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
@@ -474,7 +481,28 @@ fn open_estimate(
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
     let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
     let outer_normal = outer_ring_normal(cells, a);
-    let normal = outer_normal.unwrap_or(inner_normal);
+    // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
+    // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
+    // the silhouette of a near lip that hides the true edge; it is the better one for a
+    // narrow (half-open) opening. For a round opening the two err in unrelated ways and their
+    // mean beats either. When they disagree by much, one of them followed something else
+    // (the cavity, an occluder): the estimate says so.
+    let normal = match outer_normal {
+        Some(o) => {
+            if angle_between_rad(o, inner_normal) > INNER_OUTER_MAX_RAD {
+                flags |= QualityFlags::INCONSISTENT;
+            }
+            if state == MouthState::Open {
+                normalize(crate::geom::add(o, inner_normal)).unwrap_or(o)
+            } else {
+                o
+            }
+        }
+        None => {
+            flags |= QualityFlags::PARTIAL_CONTOUR;
+            inner_normal
+        }
+    };
     let x_dir = f.dir_to_camera([axis.0, axis.1, 0.0]);
     let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
     if let Some(sink) = contour_sink {
@@ -506,6 +534,9 @@ fn open_estimate(
     let mut score = ((coverage - 0.3) / 0.5).clamp(0.0, 1.0)
         * (1.5 - 0.5 * rms.max(plane_metrics.rmse_mm)).clamp(0.2, 1.0);
     if flags & QualityFlags::FEW_POINTS != 0 {
+        score *= 0.5;
+    }
+    if flags & QualityFlags::INCONSISTENT != 0 {
         score *= 0.5;
     }
     if flags & QualityFlags::STATE_MISMATCH != 0 {

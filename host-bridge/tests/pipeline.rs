@@ -1,0 +1,208 @@
+//! End-to-end properties of the kernel pipeline on synthetic D405 scenes (`mouthpose synth`):
+//! accuracy guards, invariants (rigid motion, point order, input kind) and typed errors.
+//!
+//! The accuracy bounds are regression guards set well above the measured means (README,
+//! "Accuracy"), not the targets themselves; the targets are measured by `mouthpose eval`.
+
+use mouthpose::synth::{self, MouthState as SynthState, Perturb, SceneSpec};
+use mouthpose_kernel::pipeline::{Config, Estimator};
+use mouthpose_kernel::pose::angle_between_rad;
+use mouthpose_kernel::voxel::Voxel;
+use mouthpose_kernel::{Degeneracy, Error, Estimate, Mode, MouthState, StatePolicy};
+
+fn kernel_state(s: SynthState) -> MouthState {
+    match s {
+        SynthState::Closed => MouthState::Closed,
+        SynthState::HalfOpen => MouthState::HalfOpen,
+        SynthState::Open => MouthState::Open,
+    }
+}
+
+fn run_points(points: &[[f32; 3]], config: &Config) -> Result<Estimate, Error> {
+    let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * points.len() + 1024]);
+    est.begin(config)?;
+    for p in points {
+        est.push_point(*p);
+    }
+    est.finish()
+}
+
+fn run_depth(scene: &synth::Scene, config: &Config) -> Result<Estimate, Error> {
+    let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * scene.cloud_mm.len() + 1024]);
+    est.begin(config)?;
+    let w = scene.depth.width as usize;
+    for v in 0..scene.depth.height as usize {
+        est.push_depth_row(&scene.intrinsics, v as u16, &scene.depth.data[v * w..(v + 1) * w], &scene.mask.data[v * w..(v + 1) * w])?;
+    }
+    est.finish()
+}
+
+fn scenes(state: SynthState, perturb: Perturb, n: u64) -> Vec<synth::Scene> {
+    (0..n)
+        .map(|i| synth::generate(&SceneSpec::for_cell(state, perturb, 35.0, [200.0, 350.0]), synth::scene_seed(7, state, perturb, i)))
+        .collect()
+}
+
+fn deg(a: [f32; 3], b: [f32; 3]) -> f32 {
+    angle_between_rad(a, b).to_degrees()
+}
+
+/// Regression guards on clean scenes: (state, max mean angle error deg, max median centre mm).
+const CLEAN_GUARDS: [(SynthState, f32, f32); 3] =
+    [(SynthState::Closed, 3.0, 2.5), (SynthState::HalfOpen, 3.0, 2.5), (SynthState::Open, 2.0, 2.5)];
+
+#[test]
+fn robust_mode_is_accurate_on_clean_scenes_with_the_given_state() {
+    for (state, max_mean_deg, max_median_mm) in CLEAN_GUARDS {
+        let mut angles = vec![];
+        let mut centres = vec![];
+        for s in scenes(state, Perturb::None, 12) {
+            let cfg = Config { state: StatePolicy::Given(kernel_state(state)), ..Config::default() };
+            let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{state:?} seed {}: {err}", s.truth.seed.unwrap_or(0)));
+            angles.push(deg(e.pose.normal, f3(s.truth.normal)));
+            let c = e.pose.centre_mm;
+            let t = f3(s.truth.centre_mm);
+            centres.push(((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt());
+        }
+        let mean = angles.iter().sum::<f32>() / angles.len() as f32;
+        centres.sort_by(f32::total_cmp);
+        let median = centres[centres.len() / 2];
+        assert!(mean <= max_mean_deg, "{state:?}: mean angle {mean:.2} deg > {max_mean_deg} ({angles:?})");
+        assert!(median <= max_median_mm, "{state:?}: median centre {median:.2} mm > {max_median_mm}");
+    }
+}
+
+#[test]
+fn auto_state_matches_the_truth_on_clean_scenes() {
+    let mut right = 0;
+    let mut total = 0;
+    let mut wrong = vec![];
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        for s in scenes(state, Perturb::None, 10) {
+            total += 1;
+            match run_depth(&s, &Config::default()) {
+                Ok(e) if e.state == kernel_state(state) => right += 1,
+                Ok(e) => wrong.push(format!("{state:?} -> {:?} ({:?})", e.state, e.evidence)),
+                Err(err) => wrong.push(format!("{state:?} -> error {err}")),
+            }
+        }
+    }
+    assert!(right as f32 >= 0.9 * total as f32, "auto state right {right}/{total}: {wrong:#?}");
+}
+
+#[test]
+fn depth_rows_and_the_deprojected_cloud_give_the_same_estimate() {
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        let s = &scenes(state, Perturb::None, 1)[0];
+        let a = run_depth(s, &Config::default()).unwrap();
+        let b = run_points(&s.cloud_mm, &Config::default()).unwrap();
+        assert_eq!(a.state, b.state);
+        assert!(deg(a.pose.normal, b.pose.normal) < 1e-3, "{:?} vs {:?}", a.pose.normal, b.pose.normal);
+        assert_eq!(a.points.voxels, b.points.voxels);
+    }
+}
+
+/// Rotation about the camera origin by small angles (radians): about y then x.
+fn rotate(p: [f32; 3], ry: f32, rx: f32) -> [f32; 3] {
+    let (s, c) = ry.sin_cos();
+    let q = [c * p[0] + s * p[2], p[1], -s * p[0] + c * p[2]];
+    let (s, c) = rx.sin_cos();
+    [q[0], c * q[1] - s * q[2], s * q[1] + c * q[2]]
+}
+
+#[test]
+fn a_rigidly_moved_cloud_gives_a_moved_posture() {
+    // No down-sampling, so the voxel grid does not change with the motion.
+    let cfg = Config { voxel_mm: 0.0, ..Config::default() };
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        let s = &scenes(state, Perturb::None, 1)[0];
+        let cfg = Config { state: StatePolicy::Given(kernel_state(state)), ..cfg };
+        let a = run_points(&s.cloud_mm, &cfg).unwrap();
+        let (ry, rx) = (0.06, -0.04);
+        let moved: Vec<_> = s.cloud_mm.iter().map(|p| rotate(*p, ry, rx)).collect();
+        let b = run_points(&moved, &cfg).unwrap();
+        let expect_n = rotate(a.pose.normal, ry, rx);
+        let expect_c = rotate(a.pose.centre_mm, ry, rx);
+        assert!(deg(b.pose.normal, expect_n) < 0.5, "{state:?}: normal moved by {:.3} deg", deg(b.pose.normal, expect_n));
+        let dc = ((b.pose.centre_mm[0] - expect_c[0]).powi(2) + (b.pose.centre_mm[1] - expect_c[1]).powi(2) + (b.pose.centre_mm[2] - expect_c[2]).powi(2)).sqrt();
+        assert!(dc < 0.5, "{state:?}: centre moved by {dc:.3} mm");
+        // Translation along the line of sight (nearer by 20 mm) as well.
+        let nearer: Vec<_> = s.cloud_mm.iter().map(|p| [p[0], p[1], p[2] - 20.0]).collect();
+        let c = run_points(&nearer, &cfg).unwrap();
+        assert!(deg(c.pose.normal, a.pose.normal) < 0.5);
+        assert!((c.pose.centre_mm[2] - (a.pose.centre_mm[2] - 20.0)).abs() < 0.5);
+    }
+}
+
+#[test]
+fn point_order_does_not_matter() {
+    for state in [SynthState::Closed, SynthState::Open] {
+        let s = &scenes(state, Perturb::None, 1)[0];
+        let a = run_points(&s.cloud_mm, &Config::default()).unwrap();
+        let mut shuffled = s.cloud_mm.clone();
+        // A deterministic permutation: reverse, then interleave halves.
+        shuffled.reverse();
+        let (x, y) = shuffled.split_at(shuffled.len() / 2);
+        let mixed: Vec<_> = x.iter().zip(y).flat_map(|(a, b)| [*a, *b]).chain(y.iter().skip(x.len()).copied()).collect();
+        assert_eq!(mixed.len(), s.cloud_mm.len());
+        let b = run_points(&mixed, &Config::default()).unwrap();
+        assert_eq!(a.state, b.state);
+        assert!(deg(a.pose.normal, b.pose.normal) < 0.01, "{:.4} deg", deg(a.pose.normal, b.pose.normal));
+    }
+}
+
+#[test]
+fn paper_mode_runs_on_every_state() {
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        let s = &scenes(state, Perturb::None, 1)[0];
+        let cfg = Config { mode: Mode::Paper, state: StatePolicy::Given(kernel_state(state)), ..Config::default() };
+        let e = run_depth(s, &cfg).unwrap();
+        assert_eq!(e.mode, Mode::Paper);
+        assert!(e.pose.normal.iter().all(|v| v.is_finite()));
+        assert!(deg(e.pose.normal, f3(s.truth.normal)) < 60.0);
+    }
+}
+
+#[test]
+fn too_few_or_degenerate_points_are_typed_errors() {
+    let cfg = Config::default();
+    assert!(matches!(run_points(&[], &cfg), Err(Error::TooFewPoints { .. })));
+    let few: Vec<_> = (0..5).map(|i| [i as f32, 0.0, 300.0]).collect();
+    assert!(matches!(run_points(&few, &cfg), Err(Error::TooFewPoints { .. }) | Err(Error::Degenerate(_))));
+    let line: Vec<_> = (0..500).map(|i| [i as f32 * 0.1, i as f32 * 0.05, 300.0]).collect();
+    let r = run_points(&line, &cfg);
+    assert!(matches!(r, Err(Error::Degenerate(_)) | Err(Error::TooFewPoints { .. })), "{r:?}");
+    let same = vec![[1.0, 2.0, 300.0]; 500];
+    assert!(run_points(&same, &cfg).is_err());
+    let nan = vec![[f32::NAN, 0.0, 300.0]; 100];
+    assert!(matches!(run_points(&nan, &cfg), Err(Error::TooFewPoints { got: 0, .. })));
+    let _ = Degeneracy::NoSurface;
+}
+
+#[test]
+fn capacity_overflow_is_an_error_with_the_dropped_count() {
+    let s = &scenes(SynthState::Open, Perturb::None, 1)[0];
+    let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 256]);
+    est.begin(&Config::default()).unwrap();
+    for p in &s.cloud_mm {
+        est.push_point(*p);
+    }
+    match est.finish() {
+        Err(Error::CapacityExceeded { capacity: 256, dropped }) => assert!(dropped > 0),
+        other => panic!("expected CapacityExceeded, got {other:?}"),
+    }
+}
+
+#[test]
+fn non_finite_points_are_counted_not_fitted() {
+    let s = &scenes(SynthState::HalfOpen, Perturb::None, 1)[0];
+    let mut pts = s.cloud_mm.clone();
+    pts.extend(std::iter::repeat_n([f32::NAN, f32::INFINITY, 0.0], 50));
+    let e = run_points(&pts, &Config::default()).unwrap();
+    assert_eq!(e.points.input as usize, pts.len());
+    assert_eq!(e.points.valid as usize, s.cloud_mm.len());
+}
+
+fn f3(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
