@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use mouthpose_kernel::Estimate;
 use mouthpose_kernel::estimate::Model;
+use mouthpose_kernel::Estimate;
 
 use crate::io::{self, PlyFormat};
 
@@ -52,9 +52,18 @@ pub fn geometry(e: &Estimate, contour: &[[f32; 3]]) -> (Vec<[f32; 3]>, Vec<[u8; 
 }
 
 /// Writes the cloud and the fitted geometry to `path` (binary PLY).
-pub fn write(path: &Path, cloud: &[[f32; 3]], e: &Estimate, contour: &[[f32; 3]]) -> io::Result<()> {
+pub fn write(
+    path: &Path,
+    cloud: &[[f32; 3]],
+    e: &Estimate,
+    contour: &[[f32; 3]],
+) -> io::Result<()> {
     let (g, gc) = geometry(e, contour);
-    let mut pts: Vec<[f32; 3]> = cloud.iter().copied().filter(|p| p.iter().all(|v| v.is_finite())).collect();
+    let mut pts: Vec<[f32; 3]> = cloud
+        .iter()
+        .copied()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .collect();
     let mut col = vec![RED; pts.len()];
     pts.extend(g);
     col.extend(gc);

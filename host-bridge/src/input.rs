@@ -50,7 +50,9 @@ impl InputSpec {
     pub fn resolve(path: &Path, prefer: Prefer) -> anyhow::Result<InputSpec> {
         if path.is_dir() {
             let depth = path.join(SCENE_DEPTH);
-            let has_depth = depth.is_file() && path.join(SCENE_MASK).is_file() && path.join(SCENE_INTRINSICS).is_file();
+            let has_depth = depth.is_file()
+                && path.join(SCENE_MASK).is_file()
+                && path.join(SCENE_INTRINSICS).is_file();
             let cloud = path.join(SCENE_CLOUD);
             let as_depth = || InputSpec::Depth {
                 depth: depth.clone(),
@@ -84,7 +86,10 @@ impl InputSpec {
         match self {
             InputSpec::Cloud(p) => p.display().to_string(),
             InputSpec::Depth { depth, .. } => match depth.parent() {
-                Some(dir) if depth.file_name().is_some_and(|f| f == SCENE_DEPTH) && !dir.as_os_str().is_empty() => {
+                Some(dir)
+                    if depth.file_name().is_some_and(|f| f == SCENE_DEPTH)
+                        && !dir.as_os_str().is_empty() =>
+                {
                     dir.display().to_string()
                 }
                 _ => depth.display().to_string(),
@@ -105,23 +110,31 @@ impl InputSpec {
     pub fn load(&self) -> anyhow::Result<Input> {
         let loaded: anyhow::Result<Input> = (|| {
             Ok(match self {
-            InputSpec::Cloud(p) => Input::Cloud(io::read_ply(p)?),
-            InputSpec::Depth { depth, mask, intrinsics } => {
-                let (d, m) = io::read_depth_frame(depth, mask)?;
-                let k = io::read_intrinsics(intrinsics)?;
-                if d.width != u32::from(k.width) || d.height != u32::from(k.height) {
-                    bail!(
-                        "{}: intrinsics are for {}x{} px but {} is {}x{} px",
-                        intrinsics.display(),
-                        k.width,
-                        k.height,
-                        depth.display(),
-                        d.width,
-                        d.height
-                    );
+                InputSpec::Cloud(p) => Input::Cloud(io::read_ply(p)?),
+                InputSpec::Depth {
+                    depth,
+                    mask,
+                    intrinsics,
+                } => {
+                    let (d, m) = io::read_depth_frame(depth, mask)?;
+                    let k = io::read_intrinsics(intrinsics)?;
+                    if d.width != u32::from(k.width) || d.height != u32::from(k.height) {
+                        bail!(
+                            "{}: intrinsics are for {}x{} px but {} is {}x{} px",
+                            intrinsics.display(),
+                            k.width,
+                            k.height,
+                            depth.display(),
+                            d.width,
+                            d.height
+                        );
+                    }
+                    Input::Depth {
+                        depth: d,
+                        mask: m,
+                        intrinsics: k,
+                    }
                 }
-                Input::Depth { depth: d, mask: m, intrinsics: k }
-            }
             })
         })();
         loaded.with_context(|| format!("reading {}", self.name()))

@@ -7,12 +7,15 @@
 //! - [`report`]: JSON and readable output;
 //! - [`truth`]: ground truth and errors against it;
 //! - [`synth`]: synthetic D405-like mouth scenes;
-//! - [`commands`]: `fit`, `voxel`, `eval` (and `synth` in [`synth`]).
+//! - [`link`]: the serial link to the device (framing, timeouts, retries);
+//! - [`commands`]: `fit`, `voxel`, `eval`, `stream`, `ports`, `device-sim` (and `synth` in
+//!   [`synth`]).
 
 pub mod commands;
 pub mod export;
 pub mod input;
 pub mod io;
+pub mod link;
 pub mod report;
 pub mod run;
 pub mod synth;

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use mouthpose::commands::{eval, fit, voxel};
+use mouthpose::commands::{device_sim, eval, fit, ports, stream, voxel};
 use mouthpose::synth;
 
 /// Mouth posture (centre + outward normal) from a segmented RealSense D405 depth frame or cloud.
@@ -24,6 +24,12 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Accuracy over a directory of scenes with ground truth.
     Eval(eval::EvalArgs),
+    /// Estimate each input on the device, over a serial link (same inputs and output as fit).
+    Stream(stream::StreamArgs),
+    /// List the serial ports present.
+    Ports(ports::PortsArgs),
+    /// Simulate the device on a pseudo-terminal (the kernel's protocol service).
+    DeviceSim(device_sim::DeviceSimArgs),
 }
 
 fn main() -> ExitCode {
@@ -35,13 +41,31 @@ fn main() -> ExitCode {
             if o.failed == 0 {
                 ExitCode::SUCCESS
             } else {
-                eprintln!("mouthpose: {} of {} inputs failed", o.failed, o.failed + o.ok);
+                eprintln!(
+                    "mouthpose: {} of {} inputs failed",
+                    o.failed,
+                    o.failed + o.ok
+                );
                 ExitCode::from(3)
             }
         }),
         Command::Voxel(a) => voxel::run(a).map(|_| ExitCode::SUCCESS),
         Command::Synth(a) => synth::run(a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(a, &mut out).map(|_| ExitCode::SUCCESS),
+        Command::Stream(a) => stream::run(a, &mut out).map(|o| {
+            if o.failed == 0 {
+                ExitCode::SUCCESS
+            } else {
+                eprintln!(
+                    "mouthpose: {} of {} inputs failed",
+                    o.failed,
+                    o.failed + o.ok
+                );
+                ExitCode::from(3)
+            }
+        }),
+        Command::Ports(a) => ports::run(a, &mut out).map(|_| ExitCode::SUCCESS),
+        Command::DeviceSim(a) => device_sim::run(a, &mut out).map(|_| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

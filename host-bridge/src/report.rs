@@ -108,7 +108,11 @@ pub fn estimate_text(input: &str, e: &Estimate, timing: &Timing, truth: Option<&
     let n = e.pose.normal;
     let tilt = mouthpose_kernel::pose::angle_between_rad(n, [-c[0], -c[1], -c[2]]).to_degrees();
     let _ = writeln!(s, "  centre   [{:8.2} {:8.2} {:8.2}] mm", c[0], c[1], c[2]);
-    let _ = writeln!(s, "  normal   [{:8.4} {:8.4} {:8.4}]   ({tilt:.1} deg from the line of sight)", n[0], n[1], n[2]);
+    let _ = writeln!(
+        s,
+        "  normal   [{:8.4} {:8.4} {:8.4}]   ({tilt:.1} deg from the line of sight)",
+        n[0], n[1], n[2]
+    );
     let eu = e.pose.euler_zyx_rad();
     let _ = writeln!(
         s,
@@ -118,14 +122,21 @@ pub fn estimate_text(input: &str, e: &Estimate, timing: &Timing, truth: Option<&
         eu[2].to_degrees()
     );
     let model = match &e.model {
-        Model::Quadric(_) => format!("quadric surface, RMSE {:.3} mm, MAE {:.3} mm, R2 {:.3}", e.fit.rmse_mm, e.fit.mae_mm, e.fit.r2),
+        Model::Quadric(_) => format!(
+            "quadric surface, RMSE {:.3} mm, MAE {:.3} mm, R2 {:.3}",
+            e.fit.rmse_mm, e.fit.mae_mm, e.fit.r2
+        ),
         Model::Ellipse(c) => format!(
             "ellipse {:.1} x {:.1} mm, contour RMS {:.3} mm",
             2.0 * c.semi_major_mm,
             2.0 * c.semi_minor_mm,
             e.fit.rmse_mm
         ),
-        Model::Circle(c) => format!("circle d {:.1} mm, contour RMS {:.3} mm", 2.0 * c.semi_major_mm, e.fit.rmse_mm),
+        Model::Circle(c) => format!(
+            "circle d {:.1} mm, contour RMS {:.3} mm",
+            2.0 * c.semi_major_mm,
+            e.fit.rmse_mm
+        ),
     };
     let _ = writeln!(s, "  model    {model}");
     let p = &e.points;
@@ -144,7 +155,11 @@ pub fn estimate_text(input: &str, e: &Estimate, timing: &Timing, truth: Option<&
         if flags.is_empty() { "" } else { "; " },
         flags.join(", ")
     );
-    let _ = writeln!(s, "  time     {:.2} ms in the kernel", timing.total / 1000.0);
+    let _ = writeln!(
+        s,
+        "  time     {:.2} ms in the kernel",
+        timing.total / 1000.0
+    );
     if let Some(t) = truth {
         let _ = writeln!(
             s,

@@ -49,7 +49,11 @@ pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), 
                 estimator.push_point(*p);
             }
         }
-        Input::Depth { depth, mask, intrinsics } => {
+        Input::Depth {
+            depth,
+            mask,
+            intrinsics,
+        } => {
             let w = depth.width as usize;
             for v in 0..depth.height as usize {
                 let row = v as u16;
@@ -68,15 +72,22 @@ pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), 
 /// Resolves the anchor: Open3D anchoring needs the cloud's min bound.
 pub fn resolve_anchor(config: &Config, input: &Input) -> Config {
     match (config.anchor, input) {
-        (Anchor::Open3d { .. }, Input::Cloud(points)) => {
-            Config { anchor: Anchor::Open3d { min_bound_mm: min_bound(points) }, ..*config }
-        }
+        (Anchor::Open3d { .. }, Input::Cloud(points)) => Config {
+            anchor: Anchor::Open3d {
+                min_bound_mm: min_bound(points),
+            },
+            ..*config
+        },
         _ => *config,
     }
 }
 
 /// Runs the whole pipeline on one loaded input.
-pub fn estimate(input: &Input, config: &Config, capacity: Option<usize>) -> (Result<Estimate, Error>, Timing) {
+pub fn estimate(
+    input: &Input,
+    config: &Config,
+    capacity: Option<usize>,
+) -> (Result<Estimate, Error>, Timing) {
     estimate_traced(input, config, capacity, None)
 }
 
@@ -102,7 +113,14 @@ pub fn estimate_traced(
     let t2 = Instant::now();
     let voxel_us = (t1 - t0).as_secs_f64() * 1e6;
     let fit_us = (t2 - t1).as_secs_f64() * 1e6;
-    (result, Timing { voxel_us, fit_us, total: voxel_us + fit_us })
+    (
+        result,
+        Timing {
+            voxel_us,
+            fit_us,
+            total: voxel_us + fit_us,
+        },
+    )
 }
 
 /// The input's points as the kernel sees them before down-sampling (deprojected for a depth
@@ -112,7 +130,10 @@ pub fn points_of(input: &Input, config: &Config) -> Vec<[f32; 3]> {
         Input::Cloud(p) => p.clone(),
         Input::Depth { .. } => {
             let mut est = Estimator::from_storage(storage_for(input, None));
-            let raw = Config { voxel_mm: 0.0, ..*config };
+            let raw = Config {
+                voxel_mm: 0.0,
+                ..*config
+            };
             if est.begin(&raw).and_then(|_| feed(&mut est, input)).is_err() {
                 return Vec::new();
             }

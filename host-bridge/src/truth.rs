@@ -31,8 +31,10 @@ pub struct Truth {
 impl Truth {
     /// Reads `truth.json`.
     pub fn read(path: &Path) -> anyhow::Result<Truth> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-        serde_json::from_str(&text).with_context(|| format!("{}: not a mouthpose-truth/1 file", path.display()))
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a mouthpose-truth/1 file", path.display()))
     }
     /// Angle between the truth normal and the camera's line of sight to the centre, degrees.
     pub fn tilt_deg(&self) -> f32 {
@@ -64,7 +66,11 @@ pub struct Errors {
 /// Errors of `estimate` against `truth`.
 pub fn errors(estimate: &Estimate, truth: &Truth) -> Errors {
     let c = estimate.pose.centre_mm;
-    let d = [c[0] - truth.centre_mm[0], c[1] - truth.centre_mm[1], c[2] - truth.centre_mm[2]];
+    let d = [
+        c[0] - truth.centre_mm[0],
+        c[1] - truth.centre_mm[1],
+        c[2] - truth.centre_mm[2],
+    ];
     Errors {
         angle_deg: angle_between_rad(estimate.pose.normal, truth.normal).to_degrees(),
         euler_dev_deg: euler_deviation_rad(estimate.pose.normal, truth.normal).to_degrees(),

@@ -141,7 +141,10 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     /// [`Estimator::finish`], also handing every traced contour point (camera frame, mm) to
     /// `contour_sink`: the inner contour of an opening, or the outer lip border of a closed
     /// mouth (robust mode only). For figures, exports and diagnostics.
-    pub fn finish_traced(&mut self, contour_sink: Option<&mut dyn FnMut([f32; 3])>) -> Result<Estimate, Error> {
+    pub fn finish_traced(
+        &mut self,
+        contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+    ) -> Result<Estimate, Error> {
         self.grid.check_capacity()?;
         let stats = self.grid.stats();
         let counts = PointCounts {

@@ -47,7 +47,9 @@ pub struct SceneResult {
 /// The scene directories under `dir` that hold a truth file, sorted.
 pub fn scenes(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
-    for entry in std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))? {
+    for entry in
+        std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
+    {
         let p = entry?.path();
         if p.is_dir() && p.join(SCENE_TRUTH).is_file() {
             out.push(p);
@@ -61,20 +63,40 @@ pub fn scenes(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 }
 
 /// Evaluates every scene with `config` (state overridden by the truth if `given_state`).
-pub fn evaluate(dirs: &[PathBuf], args: &KernelArgs, given_state: bool) -> anyhow::Result<Vec<SceneResult>> {
+pub fn evaluate(
+    dirs: &[PathBuf],
+    args: &KernelArgs,
+    given_state: bool,
+) -> anyhow::Result<Vec<SceneResult>> {
     let base = args.config();
     let mut results = Vec::with_capacity(dirs.len());
     for d in dirs {
         let truth = Truth::read(&d.join(SCENE_TRUTH))?;
-        let config = if given_state { Config { state: StatePolicy::Given(truth.state), ..base } } else { base };
-        let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let outcome = InputSpec::resolve(d, args.prefer).and_then(|s| s.load()).map_err(|e| format!("{e:#}")).and_then(
-            |input| {
+        let config = if given_state {
+            Config {
+                state: StatePolicy::Given(truth.state),
+                ..base
+            }
+        } else {
+            base
+        };
+        let name = d
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let outcome = InputSpec::resolve(d, args.prefer)
+            .and_then(|s| s.load())
+            .map_err(|e| format!("{e:#}"))
+            .and_then(|input| {
                 let (r, timing) = run::estimate(&input, &config, args.capacity);
-                r.map(|e| (truth::errors(&e, &truth), e.quality.is_low(), timing.total)).map_err(|e| e.to_string())
-            },
-        );
-        results.push(SceneResult { name, truth, outcome });
+                r.map(|e| (truth::errors(&e, &truth), e.quality.is_low(), timing.total))
+                    .map_err(|e| e.to_string())
+            });
+        results.push(SceneResult {
+            name,
+            truth,
+            outcome,
+        });
     }
     Ok(results)
 }
@@ -137,7 +159,13 @@ pub fn summarise<'a>(group: impl Iterator<Item = &'a SceneResult>) -> Summary {
     let sort = |v: &mut Vec<f64>| v.sort_by(f64::total_cmp);
     sort(&mut angles);
     sort(&mut centres);
-    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
     Summary {
         n,
         failures,
@@ -146,8 +174,16 @@ pub fn summarise<'a>(group: impl Iterator<Item = &'a SceneResult>) -> Summary {
         p95_deg: quantile(&angles, 0.95),
         euler_dev_deg: mean(&euler),
         median_centre_mm: quantile(&centres, 0.5),
-        state_accuracy: if n > 0 { state_ok as f64 / n as f64 } else { f64::NAN },
-        low_quality: if n > 0 { low as f64 / n as f64 } else { f64::NAN },
+        state_accuracy: if n > 0 {
+            state_ok as f64 / n as f64
+        } else {
+            f64::NAN
+        },
+        low_quality: if n > 0 {
+            low as f64 / n as f64
+        } else {
+            f64::NAN
+        },
         mean_time_us: mean(&times),
     }
 }
@@ -156,7 +192,13 @@ pub fn summarise<'a>(group: impl Iterator<Item = &'a SceneResult>) -> Summary {
 pub fn table(results: &[SceneResult], title: &str) -> String {
     let mut groups: BTreeMap<(String, String), Vec<&SceneResult>> = BTreeMap::new();
     for r in results {
-        groups.entry((r.truth.state.as_str().to_string(), r.truth.condition().to_string())).or_default().push(r);
+        groups
+            .entry((
+                r.truth.state.as_str().to_string(),
+                r.truth.condition().to_string(),
+            ))
+            .or_default()
+            .push(r);
     }
     let mut s = format!("### {title}\n\n");
     s += "| state | condition | n | fail | mean deg | median deg | p95 deg | Euler dev deg | median centre mm | state ok | low quality | time us |\n";
@@ -209,12 +251,21 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(p) = &args.csv {
         let mut csv = String::from("scene,state,condition,shape,tilt_deg,ok,angle_deg,euler_dev_deg,centre_mm,state_ok,low_quality,time_us,error\n");
         for r in &results {
-            let base = format!("{},{},{},{},{:.2}", r.name, r.truth.state.as_str(), r.truth.condition(), r.truth.shape, r.truth.tilt_deg());
+            let base = format!(
+                "{},{},{},{},{:.2}",
+                r.name,
+                r.truth.state.as_str(),
+                r.truth.condition(),
+                r.truth.shape,
+                r.truth.tilt_deg()
+            );
             match &r.outcome {
-                Ok((e, low, t)) => csv += &format!(
-                    "{base},true,{:.4},{:.4},{:.4},{},{},{:.1},\n",
-                    e.angle_deg, e.euler_dev_deg, e.centre_mm, e.state_ok, low, t
-                ),
+                Ok((e, low, t)) => {
+                    csv += &format!(
+                        "{base},true,{:.4},{:.4},{:.4},{},{},{:.1},\n",
+                        e.angle_deg, e.euler_dev_deg, e.centre_mm, e.state_ok, low, t
+                    )
+                }
                 Err(msg) => csv += &format!("{base},false,,,,,,,\"{}\"\n", msg.replace('"', "'")),
             }
         }

@@ -39,10 +39,17 @@ pub struct Outcome {
 
 /// Collects the input specs: explicit depth frame first, then positional inputs. A positional
 /// input that cannot be resolved is returned as an error entry, so it is reported, not dropped.
-pub fn specs(args: &InputArgs, prefer: crate::input::Prefer) -> anyhow::Result<Vec<(String, anyhow::Result<InputSpec>)>> {
+pub fn specs(
+    args: &InputArgs,
+    prefer: crate::input::Prefer,
+) -> anyhow::Result<Vec<(String, anyhow::Result<InputSpec>)>> {
     let mut out = Vec::new();
     if let (Some(d), Some(m), Some(k)) = (&args.depth, &args.mask, &args.intrinsics) {
-        let spec = InputSpec::Depth { depth: d.clone(), mask: m.clone(), intrinsics: k.clone() };
+        let spec = InputSpec::Depth {
+            depth: d.clone(),
+            mask: m.clone(),
+            intrinsics: k.clone(),
+        };
         out.push((spec.name(), Ok(spec)));
     }
     for p in &args.inputs {
@@ -79,12 +86,17 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         };
         let name = spec.name();
         let mut contour = Vec::new();
-        let (result, timing) = run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
+        let (result, timing) =
+            run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
         match result {
             Ok(e) => {
                 outcome.ok += 1;
                 if let Some(path) = &args.export_ply {
-                    let path = if many { numbered(path, index) } else { path.clone() };
+                    let path = if many {
+                        numbered(path, index)
+                    } else {
+                        path.clone()
+                    };
                     crate::export::write(&path, &run::points_of(&input, &config), &e, &contour)?;
                 }
                 let truth = spec
@@ -92,9 +104,17 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok())
                     .map(|t| truth::errors(&e, &t));
                 if args.json {
-                    writeln!(out, "{}", report::estimate_json(&name, &e, &timing, truth.as_ref()))?;
+                    writeln!(
+                        out,
+                        "{}",
+                        report::estimate_json(&name, &e, &timing, truth.as_ref())
+                    )?;
                 } else {
-                    write!(out, "{}", report::estimate_text(&name, &e, &timing, truth.as_ref()))?;
+                    write!(
+                        out,
+                        "{}",
+                        report::estimate_text(&name, &e, &timing, truth.as_ref())
+                    )?;
                 }
             }
             Err(e) => {
@@ -112,7 +132,13 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
 
 /// `out.ply` -> `out-3.ply`.
 fn numbered(path: &std::path::Path, index: usize) -> std::path::PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
     path.with_file_name(format!("{stem}-{index}{ext}"))
 }

@@ -49,7 +49,12 @@ pub struct KernelArgs {
     #[arg(long, value_enum, default_value_t = StateArg::Auto)]
     pub state: StateArg,
     /// Voxel edge in mm; 0 = no down-sampling (the paper used 1, 2 and 3).
-    #[arg(long = "voxel", value_name = "MM", default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(
+        long = "voxel",
+        value_name = "MM",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
     pub voxel_mm: f32,
     /// Voxel grid anchoring.
     #[arg(long, value_enum, default_value_t = AnchorArg::World)]
@@ -69,7 +74,9 @@ impl KernelArgs {
             voxel_mm: self.voxel_mm,
             anchor: match self.anchor {
                 AnchorArg::World => Anchor::World,
-                AnchorArg::Open3d => Anchor::Open3d { min_bound_mm: [0.0; 3] },
+                AnchorArg::Open3d => Anchor::Open3d {
+                    min_bound_mm: [0.0; 3],
+                },
             },
             mode: match self.mode {
                 ModeArg::Robust => Mode::Robust,

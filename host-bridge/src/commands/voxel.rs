@@ -32,7 +32,10 @@ pub struct VoxelArgs {
 /// Runs `voxel`; returns the number of voxels written.
 pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
     if args.voxel_mm.is_nan() || args.voxel_mm <= 0.0 {
-        bail!("--voxel {}: the voxel edge must be > 0 mm for down-sampling", args.voxel_mm);
+        bail!(
+            "--voxel {}: the voxel edge must be > 0 mm for down-sampling",
+            args.voxel_mm
+        );
     }
     let spec = InputSpec::resolve(&args.input, Prefer::Cloud)?;
     let input = spec.load()?;
@@ -41,7 +44,10 @@ pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
         Input::Depth { .. } => {
             // Deproject through the kernel with down-sampling off, then grid it like a cloud.
             let mut est = mouthpose_kernel::Estimator::from_storage(run::storage_for(&input, None));
-            let cfg = mouthpose_kernel::Config { voxel_mm: 0.0, ..Default::default() };
+            let cfg = mouthpose_kernel::Config {
+                voxel_mm: 0.0,
+                ..Default::default()
+            };
             est.begin(&cfg)?;
             run::feed(&mut est, &input)?;
             let mut g = est.grid().clone();
@@ -51,10 +57,16 @@ pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
     };
     let anchor = match args.anchor {
         AnchorArg::World => Anchor::World,
-        AnchorArg::Open3d => Anchor::Open3d { min_bound_mm: run::min_bound(&points) },
+        AnchorArg::Open3d => Anchor::Open3d {
+            min_bound_mm: run::min_bound(&points),
+        },
     };
-    let mut grid = VoxelGrid::from_storage(vec![mouthpose_kernel::voxel::Voxel::EMPTY; (2 * points.len()).max(16)]);
-    grid.reset(args.voxel_mm, anchor).map_err(|e| anyhow::anyhow!("--voxel {}: {e}", args.voxel_mm))?;
+    let mut grid = VoxelGrid::from_storage(vec![
+        mouthpose_kernel::voxel::Voxel::EMPTY;
+        (2 * points.len()).max(16)
+    ]);
+    grid.reset(args.voxel_mm, anchor)
+        .map_err(|e| anyhow::anyhow!("--voxel {}: {e}", args.voxel_mm))?;
     for p in &points {
         grid.push(*p);
     }
@@ -64,8 +76,13 @@ pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
         grid.finalize();
         grid.points().collect()
     };
-    let format = if args.ascii { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian };
-    io::write_ply(&args.out, &centroids, format).with_context(|| format!("writing {}", args.out.display()))?;
+    let format = if args.ascii {
+        PlyFormat::Ascii
+    } else {
+        PlyFormat::BinaryLittleEndian
+    };
+    io::write_ply(&args.out, &centroids, format)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "{}: {} points -> {} voxels of {} mm ({} non-finite, {} out of range) -> {}",
         spec.name(),

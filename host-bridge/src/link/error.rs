@@ -39,7 +39,10 @@ impl fmt::Display for Fault {
             Fault::TooLong => f.write_str("the device received an overlong frame (TooLong)"),
             Fault::OutOfSequence(s) => write!(f, "the device dropped the frame ({s:?})"),
             Fault::Malformed { tag } => {
-                write!(f, "the device could not decode message tag {tag} (Malformed)")
+                write!(
+                    f,
+                    "the device could not decode message tag {tag} (Malformed)"
+                )
             }
             Fault::DamagedReply(e) => write!(f, "a reply arrived damaged ({e})"),
             Fault::NotConfigured => f.write_str("the device had lost its configuration"),
@@ -95,7 +98,7 @@ pub enum LinkError {
         port: String,
     },
     /// Every attempt at an exchange timed out.
-    #[error("timeout: no reply from {port} to {what} after {attempts} attempt(s) of {timeout_ms} ms each (is the device running the mouthpose firmware at this baud rate?)")]
+    #[error("timeout: no reply from {port} to {what} after {attempts} attempt(s) of {timeout_ms} ms each{hint}")]
     Timeout {
         /// The port.
         port: String,
@@ -104,6 +107,18 @@ pub enum LinkError {
         /// Attempts made (1 + retries).
         attempts: u32,
         /// Read timeout per attempt, ms.
+        timeout_ms: u64,
+        /// What to check, when there is something to say (starts with a space).
+        hint: &'static str,
+    },
+    /// The port would not take bytes (flow control, a stalled USB device).
+    #[error(
+        "timeout: {port} took no bytes for {timeout_ms} ms (a stalled device, or flow control?)"
+    )]
+    WriteTimeout {
+        /// The port.
+        port: String,
+        /// How long the write waited, ms.
         timeout_ms: u64,
     },
     /// Every attempt at an exchange failed, the last one for `fault`.
@@ -142,7 +157,7 @@ impl LinkError {
             LinkError::Unusable { .. } => "port_unusable",
             LinkError::Io { .. } => "link_io",
             LinkError::Disconnected { .. } => "disconnected",
-            LinkError::Timeout { .. } => "timeout",
+            LinkError::Timeout { .. } | LinkError::WriteTimeout { .. } => "timeout",
             LinkError::Failed { .. } => "link_failed",
             LinkError::VersionMismatch { .. } => "version_mismatch",
             LinkError::ConfigRejected(_) => "config_rejected",
@@ -157,6 +172,7 @@ impl LinkError {
             LinkError::ConfigRejected(_)
                 | LinkError::Encode(_)
                 | LinkError::Timeout { .. }
+                | LinkError::WriteTimeout { .. }
                 | LinkError::Failed { .. }
         )
     }

@@ -11,8 +11,9 @@ use super::LinkError;
 
 /// A byte pipe with read timeouts.
 pub trait Transport {
-    /// Writes all of `bytes` (returning once the system has taken them).
-    fn write_all(&mut self, bytes: &[u8]) -> io::Result<()>;
+    /// Writes all of `bytes`, returning once the system has taken them (not once they are on
+    /// the wire); `Err(TimedOut)` if it would not take them within `timeout`.
+    fn write_all(&mut self, bytes: &[u8], timeout: Duration) -> io::Result<()>;
     /// Reads what has arrived, waiting up to `timeout` for the first byte: `Ok(n > 0)`,
     /// `Err(TimedOut)` when nothing came, `Ok(0)` when the other end has closed.
     fn read_timeout(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize>;
@@ -75,18 +76,27 @@ fn open_error(port: &str, e: serialport::Error) -> LinkError {
     }
 }
 
-impl Transport for SerialTransport {
-    fn write_all(&mut self, bytes: &[u8]) -> io::Result<()> {
-        Write::write_all(&mut self.port, bytes)?;
-        self.port.flush()
-    }
-
-    fn read_timeout(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+impl SerialTransport {
+    fn set_timeout(&mut self, timeout: Duration) -> io::Result<()> {
         if self.port.timeout() != timeout {
             self.port
                 .set_timeout(timeout)
                 .map_err(|e| io::Error::other(e.to_string()))?;
         }
+        Ok(())
+    }
+}
+
+impl Transport for SerialTransport {
+    fn write_all(&mut self, bytes: &[u8], timeout: Duration) -> io::Result<()> {
+        // No flush: that is tcdrain(), which waits, without a timeout, until the bytes are on
+        // the wire.
+        self.set_timeout(timeout)?;
+        Write::write_all(&mut self.port, bytes)
+    }
+
+    fn read_timeout(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        self.set_timeout(timeout)?;
         Read::read(&mut self.port, buf)
     }
 

@@ -46,13 +46,22 @@ pub(crate) struct Normaliser {
 
 impl Normaliser {
     pub fn circle(centre: [f32; 2]) -> Self {
-        Normaliser { centre, cos: 1.0, sin: 0.0, a_mm: 1.0, b_mm: 1.0 }
+        Normaliser {
+            centre,
+            cos: 1.0,
+            sin: 0.0,
+            a_mm: 1.0,
+            b_mm: 1.0,
+        }
     }
     /// `(e1, e2)`: coordinates in units of the semi-axes, along the major/minor axes.
     #[inline]
     pub fn normalise(&self, u: f32, v: f32) -> (f32, f32) {
         let (du, dv) = (u - self.centre[0], v - self.centre[1]);
-        ((du * self.cos + dv * self.sin) / self.a_mm, (-du * self.sin + dv * self.cos) / self.b_mm)
+        (
+            (du * self.cos + dv * self.sin) / self.a_mm,
+            (-du * self.sin + dv * self.cos) / self.b_mm,
+        )
     }
 }
 
@@ -80,7 +89,11 @@ impl Contour {
     }
     /// The traced points (local lip-frame coordinates).
     pub fn iter(&self) -> impl Iterator<Item = [f32; 3]> + Clone + '_ {
-        self.points.iter().zip(&self.traced).filter(|(_, t)| **t).map(|(p, _)| *p)
+        self.points
+            .iter()
+            .zip(&self.traced)
+            .filter(|(_, t)| **t)
+            .map(|(p, _)| *p)
     }
 }
 
@@ -151,7 +164,13 @@ pub(crate) fn trace(
                 Side::Inner => (rho, dist_mm),
                 Side::Outer => (-rho, -dist_mm),
             };
-            Some(Sample { sector: sector(e1, e2), key, dist_mm, local: l, residual_mm: r })
+            Some(Sample {
+                sector: sector(e1, e2),
+                key,
+                dist_mm,
+                local: l,
+                residual_mm: r,
+            })
         })
     };
     // Pass 1: the boundary-most lip point per sector, and how far in occluders reach.
@@ -179,7 +198,11 @@ pub(crate) fn trace(
     }
     // Pass 3: the boundary-most point near the crest.
     let mut best_key = [f32::INFINITY; BINS];
-    let mut out = Contour { points: [[0.0; 3]; BINS], traced: [false; BINS], occluded: 0 };
+    let mut out = Contour {
+        points: [[0.0; 3]; BINS],
+        traced: [false; BINS],
+        occluded: 0,
+    };
     for s in samples() {
         let b = s.sector;
         let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - CREST_DROP_MM;

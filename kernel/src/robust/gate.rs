@@ -56,9 +56,14 @@ pub(crate) const ROI_RADIUS_MM: f32 = 42.0;
 /// Locates the mouth on the lip-ring plane by mean shift (a leaking mask drags skin and
 /// background along, but the mouth is the densest blob), restricts the gate to a sphere around
 /// it and refits the plane there. Bounded: [`FOCUS_ITERATIONS`] passes plus three refits.
-pub(crate) fn focus(cells: &[Voxel], gate: &mut DepthGate, ring: &PlaneFit) -> Result<PlaneFit, Error> {
+pub(crate) fn focus(
+    cells: &[Voxel],
+    gate: &mut DepthGate,
+    ring: &PlaneFit,
+) -> Result<PlaneFit, Error> {
     let plane = ring.plane;
-    let on_plane = |p: &[f32; 3]| gate.contains(*p) && plane.signed_distance_mm(*p).abs() < PLANE_BAND_MM;
+    let on_plane =
+        |p: &[f32; 3]| gate.contains(*p) && plane.signed_distance_mm(*p).abs() < PLANE_BAND_MM;
     let mut centre = plane.point_mm;
     for _ in 0..FOCUS_ITERATIONS {
         let (mut sum, mut n) = ([0.0f32; 3], 0u32);
@@ -73,7 +78,11 @@ pub(crate) fn focus(cells: &[Voxel], gate: &mut DepthGate, ring: &PlaneFit) -> R
             break;
         }
         let step = [sum[0] / n as f32, sum[1] / n as f32, sum[2] / n as f32];
-        centre = [centre[0] + step[0], centre[1] + step[1], centre[2] + step[2]];
+        centre = [
+            centre[0] + step[0],
+            centre[1] + step[1],
+            centre[2] + step[2],
+        ];
         if norm(step) < 0.05 {
             break;
         }
@@ -81,7 +90,12 @@ pub(crate) fn focus(cells: &[Voxel], gate: &mut DepthGate, ring: &PlaneFit) -> R
     gate.roi_centre_mm = centre;
     gate.roi_radius_mm = ROI_RADIUS_MM;
     let g = *gate;
-    let gated = || cells.iter().map(|c| c.centroid_mm()).filter(move |p| g.contains(*p));
+    let gated = || {
+        cells
+            .iter()
+            .map(|c| c.centroid_mm())
+            .filter(move |p| g.contains(*p))
+    };
     let mut plane = ring.plane;
     let mut fit = None;
     for band in [PLANE_BAND_MM + 1.0, PLANE_BAND_MM, PLANE_BAND_MM] {

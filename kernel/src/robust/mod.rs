@@ -19,7 +19,6 @@ pub(crate) mod closed;
 pub(crate) mod contour;
 pub(crate) mod gate;
 
-
 use crate::error::{Degeneracy, Error};
 use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};
 use crate::fit::circle::{self, Circle2};
@@ -322,7 +321,9 @@ fn contour_plane(
     let limit = (3.0 * m.rmse_mm).max(0.8);
     let mut trimmed = false;
     for b in 0..BINS {
-        if contour.traced[b] && libm::fabsf(contour.points[b][2] - model(&c, contour.points[b])) > limit {
+        if contour.traced[b]
+            && libm::fabsf(contour.points[b][2] - model(&c, contour.points[b])) > limit
+        {
             contour.traced[b] = false;
             trimmed = true;
         }
@@ -439,7 +440,7 @@ pub(crate) fn estimate(
         StatePolicy::Auto => match trace_and_fit(cells, &a, None) {
             Ok(r) => {
                 let s = state::classify(&r.evidence);
-                if s == MouthState::Closed {
+                if s == MouthState::Closed || interior_filled(cells, &a, &r.curve) {
                     (s, StateSource::Auto, None)
                 } else {
                     (s, StateSource::Auto, Some(r))
@@ -456,10 +457,43 @@ pub(crate) fn estimate(
             if source == StateSource::Given && state::classify(&r.evidence) != state {
                 flags |= QualityFlags::STATE_MISMATCH;
             }
-            open_estimate(cells, &a, r, (state, source), flags, counts, contour_sink)
+            let mut sink = contour_sink;
+            let reborrow = sink.as_mut().map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
+            match open_estimate(cells, &a, r, (state, source), flags, counts, reborrow) {
+                // In auto mode an opening that cannot be fitted is taken for a closed mouth.
+                Err(Error::Degenerate(_)) if source == StateSource::Auto => {
+                    closed_estimate(cells, &a, source, flags, counts, sink)
+                }
+                other => other,
+            }
         }
         None => closed_estimate(cells, &a, source, flags, counts, contour_sink),
     }
+}
+
+/// Points well inside the traced opening (normalised radius below this) are its interior.
+const INTERIOR_RHO: f32 = 0.7;
+/// An opening whose interior points lie mostly on the lip surface is no opening: the crests of
+/// closed lips traced around the lip line (fraction).
+const FILLED_INTERIOR_FRACTION: f32 = 0.5;
+
+/// True when the region inside `curve` is filled with lip-surface points rather than showing
+/// the cavity (points well behind the lips) or nothing (dark, dropped pixels).
+fn interior_filled(cells: &[Voxel], a: &Analysis, curve: &Curve) -> bool {
+    let norm = curve.normaliser();
+    let (mut inside, mut on_surface) = (0u32, 0u32);
+    for p in cells.iter().map(|c| c.centroid_mm()) {
+        let Some(r) = a.residual(p) else { continue };
+        let l = a.frame.to_local(p);
+        let (e1, e2) = norm.normalise(l[0], l[1]);
+        if e1 * e1 + e2 * e2 < INTERIOR_RHO * INTERIOR_RHO {
+            inside += 1;
+            if r >= -CAVITY_MM {
+                on_surface += 1;
+            }
+        }
+    }
+    inside >= 5 && on_surface as f32 > FILLED_INTERIOR_FRACTION * inside as f32
 }
 
 fn open_estimate(
@@ -585,7 +619,13 @@ fn closed_estimate(
     // The outer border of the lips lies on the skin: its plane (with the symmetric bowl term)
     // faces where the face faces, whatever the lips' own asymmetry.
     let outer = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok();
-    let line = closed::lip_line(cells, |p| a.is_surface(p), f, &a.surface, a.surface_centroid);
+    let line = closed::lip_line(
+        cells,
+        |p| a.is_surface(p),
+        f,
+        &a.surface,
+        a.surface_centroid,
+    );
     let (slope, width) = line.map_or((0.0, 0.0), |l| (l.slope, l.width_mm));
     let mut centre_l = match line {
         Some(l) => l.centre,
@@ -699,5 +739,8 @@ fn outer_ring_normal(cells: &[Voxel], a: &Analysis) -> Option<[f32; 3]> {
         Curve::Circle(_) => (1.0, 0.0),
     };
     let (n_local, _, _) = contour_plane(&mut o.contour, c2, axis).ok()?;
-    Some(towards_camera(a.frame.dir_to_camera(n_local), a.frame.origin_mm))
+    Some(towards_camera(
+        a.frame.dir_to_camera(n_local),
+        a.frame.origin_mm,
+    ))
 }

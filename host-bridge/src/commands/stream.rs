@@ -1,0 +1,283 @@
+//! `mouthpose stream`: the same inputs, options and output as `fit`, estimated on the device
+//! over a serial link (`link`).
+//!
+//! Depth frames go as `DepthRowsChunk`s (masked pixels only, run-length and delta coded); PLY
+//! clouds as `PointChunk`s (0.01 mm fixed point: the device's points differ from the file's
+//! by up to 0.005 mm, and non-finite points are not sent). Each JSON line is `fit`'s, with
+//! `timing_us` measured at the host (`voxel`: writing the frame, while the device accumulates
+//! it; `fit`: from the last byte written to the `Result`; `total`: the round trip) and a
+//! `link` object: `bytes_sent`, `bytes_received` (everything for this input, retries and a
+//! `Configure` included), `round_trip_ms`, `retries`, and `bytes_per_masked_pixel` (wire
+//! bytes of one send of the frame per masked pixel or point).
+//!
+//! A failed input is reported (`ok: false`, `error.kind`, `error.message`), never dropped. If
+//! the link itself fails (the port closes, or the device stops answering even a `Ping`), the
+//! remaining inputs are reported as not sent and the command exits with status 1.
+
+use std::io::Write;
+
+use anyhow::bail;
+use mouthpose_kernel::pipeline::Config;
+use mouthpose_kernel::wire::{bytes_per_masked_pixel, point_to_wire};
+use serde_json::{json, Value};
+
+use super::fit::{self, Outcome};
+use super::options::{InputArgs, KernelArgs};
+use crate::input::{Input, SCENE_TRUTH};
+use crate::link::{self, FrameData, FrameReport, Link, LinkError, LinkOptions, Traffic};
+use crate::report;
+use crate::run::{self, Timing};
+use crate::truth::{self, Truth};
+
+/// Serial link options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LinkArgs {
+    /// Serial port of the device (`mouthpose ports` lists them), or device-sim's pty.
+    #[arg(long, value_name = "PATH")]
+    pub port: String,
+    /// Baud rate (8N1).
+    #[arg(long, value_name = "N", default_value_t = link::DEFAULT_BAUD)]
+    pub baud: u32,
+    /// Longest wait for each answer, ms (a frame's own time on the wire is added).
+    #[arg(long, value_name = "T", default_value_t = link::DEFAULT_TIMEOUT_MS)]
+    pub timeout_ms: u64,
+    /// Times an exchange is sent again after a timeout or a damaged or dropped frame.
+    #[arg(long, value_name = "R", default_value_t = link::DEFAULT_RETRIES)]
+    pub retries: u32,
+}
+
+impl LinkArgs {
+    /// The link's options.
+    pub fn options(&self) -> LinkOptions {
+        LinkOptions {
+            timeout: std::time::Duration::from_millis(self.timeout_ms),
+            retries: self.retries,
+            baud: self.baud,
+        }
+    }
+}
+
+/// `mouthpose stream` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StreamArgs {
+    #[command(flatten)]
+    /// Inputs.
+    pub input: InputArgs,
+    #[command(flatten)]
+    /// Kernel configuration.
+    pub kernel: KernelArgs,
+    #[command(flatten)]
+    /// The serial link.
+    pub link: LinkArgs,
+    /// One JSON object per input (NDJSON) instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `stream`, writing to `out`. `Err` when the link cannot be opened or failed for good
+/// (after every input has been reported).
+pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
+    let config = args.kernel.config();
+    mouthpose_kernel::pipeline::validate_config(&config)
+        .map_err(|e| anyhow::anyhow!("--voxel {}: {e}", args.kernel.voxel_mm))?;
+    let specs = fit::specs(&args.input, args.kernel.prefer)?;
+    let port = link::open(&args.link.port, args.link.baud)?;
+    let mut link = Link::connect(port, args.link.options())?;
+    let info = link.info().clone();
+    if let Some(c) = args.kernel.capacity {
+        if u32::try_from(c).ok() != Some(info.capacities.voxel_cells) {
+            bail!(
+                "--capacity {c}: the device's grid has {} cells and cannot be changed",
+                info.capacities.voxel_cells
+            );
+        }
+    }
+    if !args.json {
+        writeln!(
+            out,
+            "device: {} firmware {}.{}.{}, {} voxel cells, on {}",
+            info.board,
+            info.firmware.major,
+            info.firmware.minor,
+            info.firmware.patch,
+            info.capacities.voxel_cells,
+            args.link.port
+        )?;
+    }
+    let mut outcome = Outcome { ok: 0, failed: 0 };
+    let mut fatal: Option<LinkError> = None;
+    for (name, spec) in specs {
+        let name = spec.as_ref().map_or(name, |s| s.name());
+        if let Some(f) = &fatal {
+            outcome.failed += 1;
+            let msg = format!("not sent: the link failed on an earlier input ({f})");
+            print_error(out, args.json, &name, "not_sent", &msg, None)?;
+            continue;
+        }
+        let (input, spec) = match spec.and_then(|s| Ok((s.load()?, s))) {
+            Ok(x) => x,
+            Err(e) => {
+                outcome.failed += 1;
+                print_error(out, args.json, &name, "input", &format!("{e:#}"), None)?;
+                continue;
+            }
+        };
+        let name = spec.name();
+        let before = link.traffic();
+        let sent = stream_one(&mut link, &name, &input, &config);
+        let traffic = link.traffic().since(before);
+        let report = match sent {
+            Ok(r) => r,
+            Err(e) => {
+                outcome.failed += 1;
+                // After a timeout, a Ping tells a device that stopped from one frame that got lost.
+                let lost = e.is_fatal() || (e.kind() == "timeout" && link.ping().is_err());
+                print_error(
+                    out,
+                    args.json,
+                    &name,
+                    e.kind(),
+                    &e.to_string(),
+                    Some(&traffic),
+                )?;
+                if lost {
+                    fatal = Some(e);
+                }
+                continue;
+            }
+        };
+        let link_json = link_json(&report, &traffic);
+        match &report.outcome {
+            Ok(e) => {
+                outcome.ok += 1;
+                let timing = timing(&report);
+                let truth = spec
+                    .scene_dir()
+                    .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok())
+                    .map(|t| truth::errors(e, &t));
+                if args.json {
+                    let mut v = report::estimate_json(&name, e, &timing, truth.as_ref());
+                    v["link"] = link_json;
+                    writeln!(out, "{v}")?;
+                } else {
+                    let text = report::estimate_text(&name, e, &timing, truth.as_ref())
+                        .replace(" ms in the kernel", " ms round trip to the device");
+                    write!(out, "{text}")?;
+                    writeln!(out, "  link     {}", link_text(&report, &traffic))?;
+                }
+            }
+            Err(e) => {
+                outcome.failed += 1;
+                if args.json {
+                    let mut v = report::kernel_error_json(&name, e);
+                    v["link"] = link_json;
+                    writeln!(out, "{v}")?;
+                } else {
+                    writeln!(out, "{name}: FAILED ({}): {e}", e.kind())?;
+                }
+            }
+        }
+    }
+    match fatal {
+        Some(e) => Err(anyhow::Error::new(e).context(format!(
+            "the link failed; {} of {} inputs estimated",
+            outcome.ok,
+            outcome.ok + outcome.failed
+        ))),
+        None => Ok(outcome),
+    }
+}
+
+/// Configures the device for `input` (if it is not already) and sends it.
+fn stream_one<T: link::Transport>(
+    link: &mut Link<T>,
+    name: &str,
+    input: &Input,
+    config: &Config,
+) -> Result<FrameReport, LinkError> {
+    let config = run::resolve_anchor(config, input);
+    match input {
+        Input::Cloud(points) => {
+            // Point frames do not use the intrinsics: keep whatever the device has.
+            let k = link.setup().map_or(link::POINTS_INTRINSICS, |(k, _)| k);
+            link.configure(k, config)?;
+            let sendable: Vec<[f32; 3]> = points
+                .iter()
+                .copied()
+                .filter(|p| point_to_wire(*p).is_ok())
+                .collect();
+            link.frame(name, FrameData::Points(&sendable))
+        }
+        Input::Depth {
+            depth,
+            mask,
+            intrinsics,
+        } => {
+            link.configure(*intrinsics, config)?;
+            let width = u16::try_from(depth.width)
+                .map_err(|_| LinkError::Encode(mouthpose_kernel::wire::WireError::ImageShape))?;
+            link.frame(
+                name,
+                FrameData::DepthRows {
+                    width,
+                    depth: &depth.data,
+                    mask: &mask.data,
+                },
+            )
+        }
+    }
+}
+
+/// The host's view of the time: the frame's write, the wait for the answer, the round trip.
+fn timing(r: &FrameReport) -> Timing {
+    let us = |d: std::time::Duration| d.as_secs_f64() * 1e6;
+    Timing {
+        voxel_us: us(r.send),
+        fit_us: us(r.wait),
+        total: us(r.round_trip),
+    }
+}
+
+fn link_json(r: &FrameReport, t: &Traffic) -> Value {
+    let ms = (r.round_trip.as_secs_f64() * 1e6).round() / 1e3;
+    json!({
+        "bytes_sent": t.bytes_sent,
+        "bytes_received": t.bytes_received,
+        "round_trip_ms": ms,
+        "retries": r.retries,
+        "bytes_per_masked_pixel": bytes_per_masked_pixel(r.wire.wire_bytes, r.wire.points)
+            .map(|b| (f64::from(b) * 1000.0).round() / 1000.0),
+    })
+}
+
+fn link_text(r: &FrameReport, t: &Traffic) -> String {
+    let per = bytes_per_masked_pixel(r.wire.wire_bytes, r.wire.points)
+        .map_or_else(|| "-".to_string(), |b| format!("{b:.2}"));
+    format!(
+        "{} B sent, {} B received, {} chunks, {per} B per masked pixel, {:.2} ms round trip, {} retries",
+        t.bytes_sent,
+        t.bytes_received,
+        r.wire.chunks,
+        r.round_trip.as_secs_f64() * 1e3,
+        r.retries
+    )
+}
+
+fn print_error(
+    out: &mut dyn Write,
+    json: bool,
+    name: &str,
+    kind: &str,
+    msg: &str,
+    traffic: Option<&Traffic>,
+) -> std::io::Result<()> {
+    if json {
+        let mut v = report::error_json(name, kind, msg);
+        if let Some(t) = traffic {
+            v["link"] = json!({"bytes_sent": t.bytes_sent, "bytes_received": t.bytes_received});
+        }
+        writeln!(out, "{v}")
+    } else {
+        writeln!(out, "{name}: FAILED ({kind}): {msg}")
+    }
+}
