@@ -28,12 +28,13 @@ check() {
     cargo fmt --all -- --check
     log "check: clippy (host, all targets)"
     cargo clippy --workspace --all-targets --locked -- -D warnings
-    log "check: clippy (kernel on $MCU_TARGET, no default features)"
+    log "check: clippy (kernel on $MCU_TARGET, no default features, and with all features)"
     cargo clippy -p mouthpose-kernel --target "$MCU_TARGET" --no-default-features --locked -- -D warnings
+    cargo clippy -p mouthpose-kernel --target "$MCU_TARGET" --no-default-features --features defmt,serde,wire --locked -- -D warnings
 }
 
 mcu() {
-    for features in "" "defmt" "serde" "defmt,serde"; do
+    for features in "" "defmt" "serde" "wire" "defmt,serde,wire"; do
         log "mcu: kernel for $MCU_TARGET, features [${features}]"
         cargo build -p mouthpose-kernel --target "$MCU_TARGET" --no-default-features --features "$features" --locked
     done

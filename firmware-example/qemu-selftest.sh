@@ -5,13 +5,15 @@
 #
 #   ./qemu-selftest.sh            all checks
 #   ./qemu-selftest.sh selftest   only the boot self-test
+#   ./qemu-selftest.sh hello      only the UART check
 #
 # Checks:
 #   selftest  exit 0 and "selftest: PASS" (the kernel's estimate of the synthetic mouth)
 #   bench     two runs of `bench 3` print the same instructions/frame, and exit 0
 #   fault     a deliberate bus fault ends in the HardFault handler: its log line, exit 1
 #   panic     a deliberate panic is logged and exits 1
-#   echo      `serve` echoes bytes written to USART1 through QEMU's pty
+#   hello     `serve` answers the protocol's Hello with Info through USART1 and QEMU's pty
+#             (docs/PROTOCOL.md's exact bytes: protocol 1, firmware 0.1.0, stm32f405, 4096 cells)
 # The last line is "N passed, M failed"; the exit status is non-zero if any check failed.
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -19,6 +21,8 @@ cd "$(dirname "$0")"
 TARGET=thumbv7em-none-eabihf
 ELF=target/$TARGET/release/mouthpose-firmware-example
 export QEMU_TIMEOUT=${QEMU_TIMEOUT:-60}
+# The checks expect the default 4,096-cell grid (the Info bytes of the hello check).
+unset MOUTHPOSE_FW_GRID_CELLS
 
 missing=0
 need() { # need TOOL HOW
@@ -111,46 +115,56 @@ check_panic() {
 }
 
 # QEMU drops what the firmware sends while no one holds the pty open and notices an opened
-# pty about a second later, so the host opens it, waits, and then speaks first.
-check_echo() {
-    local pty_file=$log_dir/pty message="mouthpose echo 0123456789" got="" pid i
+# pty about a second later, so the host opens it, waits, and then speaks first (and says Hello
+# again if the first one got no answer). Hello -> Info rather than Ping -> Pong: a Pong frame is
+# the same bytes as its Ping, so an echo would pass a Ping check.
+HELLO='\x01\x06\x01\x69\x22\xde\x36\x00'
+INFO_HEX="01 02 01 02 01 16 09 73 74 6d 33 32 66 34 30 35 80 20 80 08 40 c0 07 b1 03 26 66 00"
+check_hello() {
+    local pty_file=$log_dir/pty got="" pid i attempt want_len
+    want_len=$(echo "$INFO_HEX" | wc -w)
     set -m # the runner gets its own process group, so that all of it can be stopped
-    QEMU_TIMEOUT=30 QEMU_PTY_FILE=$pty_file ./qemu-run.sh "$ELF" serve >"$log_dir/echo.log" 2>&1 &
+    QEMU_TIMEOUT=30 QEMU_PTY_FILE=$pty_file ./qemu-run.sh "$ELF" serve >"$log_dir/hello.log" 2>&1 &
     pid=$!
     set +m
-    for i in $(seq 100); do
-        [ -s "$pty_file" ] && grep -q "serve: USART1" "$log_dir/echo.log" && break
+    for i in $(seq 150); do
+        [ -s "$pty_file" ] && grep -q "serve: USART1" "$log_dir/hello.log" && break
         sleep 0.1
     done
     if [ -s "$pty_file" ]; then
         local pty
         pty=$(cat "$pty_file")
         exec 3<>"$pty"
+        stty -F "$pty" raw -echo 2>/dev/null || true
         sleep 1.5
-        printf '%s' "$message" >&3
-        got=$(timeout 5 head -c "${#message}" <&3 || true)
+        for attempt in 1 2 3; do
+            printf "$HELLO" >&3
+            got=$(timeout 3 head -c "$want_len" <&3 | od -An -v -tx1 | tr -s ' \n' ' ' | sed 's/^ //; s/ $//' || true)
+            [ -n "$got" ] && break
+        done
         exec 3>&-
     fi
     kill -TERM -- "-$pid" 2>/dev/null || true
     wait "$pid" 2>/dev/null || true
-    if [ "$got" = "$message" ]; then
-        pass "echo: ${#message} bytes through USART1 and the pty"
+    if [ "$got" = "$INFO_HEX" ]; then
+        pass "hello: Hello -> Info ($want_len bytes) through USART1 and the pty"
     else
-        fail echo "sent '$message', got '$got'"
-        show echo
+        fail hello "sent Hello, expected Info '$INFO_HEX', got '$got'"
+        show hello
     fi
 }
 
 case "${1:-all}" in
     selftest) check_selftest ;;
+    hello) check_hello ;;
     all)
         check_selftest
         check_bench
         check_fault
         check_panic
-        check_echo
+        check_hello
         ;;
-    *) echo "usage: $0 [all|selftest]" >&2; exit 2 ;;
+    *) echo "usage: $0 [all|selftest|hello]" >&2; exit 2 ;;
 esac
 
 echo "$passed passed, $failed failed"

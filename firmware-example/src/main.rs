@@ -64,7 +64,10 @@ const fn parse_cells(s: &str) -> usize {
     let mut i = 0;
     let mut n = 0usize;
     while i < b.len() {
-        assert!(b[i].is_ascii_digit(), "MOUTHPOSE_FW_GRID_CELLS: digits only");
+        assert!(
+            b[i].is_ascii_digit(),
+            "MOUTHPOSE_FW_GRID_CELLS: digits only"
+        );
         n = n * 10 + (b[i] - b'0') as usize;
         i += 1;
     }

@@ -75,8 +75,11 @@ impl Pose {
 
 /// Euler ZYX angles `[theta, phi, omega]` (radians) of a rotation `R = Rz Ry Rx`.
 pub fn euler_zyx_from_rotation(r: &[[f32; 3]; 3]) -> [f32; 3] {
-    let phi = libm::asinf((-r[2][0]).clamp(-1.0, 1.0));
-    if libm::fabsf(r[2][0]) < 1.0 - 1.0e-6 {
+    // cos(phi) from the first column's x and y: accurate right up to the gimbal lock, where
+    // asin(-r20) is not.
+    let cos_phi = libm::hypotf(r[0][0], r[1][0]);
+    let phi = libm::atan2f(-r[2][0], cos_phi);
+    if cos_phi > 1.0e-6 {
         [
             libm::atan2f(r[1][0], r[0][0]),
             phi,

@@ -151,3 +151,11 @@ pub fn cases(default: u32) -> u32 {
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
 }
+
+/// Rotation of `v` about the unit `axis` by `angle_rad` (Rodrigues' formula).
+pub fn rotate(axis: [f64; 3], angle_rad: f64, v: [f64; 3]) -> [f64; 3] {
+    let (s, c) = angle_rad.sin_cos();
+    let kxv = crate::pose::cross(axis, v);
+    let kv = crate::pose::dot(axis, v);
+    [0, 1, 2].map(|i| v[i] * c + kxv[i] * s + axis[i] * kv * (1.0 - c))
+}

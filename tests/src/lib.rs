@@ -17,6 +17,13 @@
 //! - [`pose`]: Euler ZYX angles and angles between unit vectors.
 //! - [`tolerance`]: every tolerance the suites use, in one table, with the reason for each.
 //! - [`gen`]: proptest strategies for bounded, realistic inputs and for edge cases.
+//!
+//! ## Running the suites
+//! `cargo test -p mouthpose-tests` runs every suite with moderate case counts (seconds in a
+//! debug build). For a deeper search set `MOUTHPOSE_PROPTEST_CASES`, e.g.
+//! `MOUTHPOSE_PROPTEST_CASES=4000 cargo test --release -p mouthpose-tests --no-fail-fast`.
+//! Failing inputs are shrunk, printed and persisted next to each suite
+//! (`tests/tests/<suite>.proptest-regressions`), so a failure replays first on every later run.
 #![deny(unsafe_code)]
 // Per-axis loops over several parallel arrays read better indexed than zipped.
 #![allow(clippy::needless_range_loop)]

@@ -105,10 +105,21 @@ impl ZPlane {
     pub fn z_at(&self, x: f64, y: f64) -> f64 {
         self.a * x + self.b * y + self.c
     }
-    /// Unit normal `(a, b, -1) / |.|`, which points towards the camera (negative z).
+    /// Unit normal `(a, b, -1) / |.|`, the one with negative z. (Whether it faces the camera
+    /// origin depends on where the plane is: see [`ZPlane::normal_towards_camera`].)
     pub fn normal(&self) -> [f64; 3] {
         let l = (self.a * self.a + self.b * self.b + 1.0).sqrt();
         [self.a / l, self.b / l, -1.0 / l]
+    }
+    /// The unit normal oriented from the point `at_mm` of the plane towards the camera
+    /// origin (`normal . at <= 0`).
+    pub fn normal_towards_camera(&self, at_mm: [f64; 3]) -> [f64; 3] {
+        let n = self.normal();
+        if n[0] * at_mm[0] + n[1] * at_mm[1] + n[2] * at_mm[2] > 0.0 {
+            n.map(|v| -v)
+        } else {
+            n
+        }
     }
 }
 

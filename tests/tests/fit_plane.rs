@@ -8,7 +8,7 @@
 use mouthpose_kernel::fit::plane::{fit_tls, fit_z_regression};
 use mouthpose_kernel::{Degeneracy, Error};
 use mouthpose_tests::gen::{
-    all_to_f32, all_to_f64, any_unit_vector, facing_normal, gaussian, plane_basis,
+    all_to_f32, all_to_f64, any_unit_vector, facing_normal, gaussian, plane_basis, rotate,
 };
 use mouthpose_tests::plane as refp;
 use mouthpose_tests::pose::{angle_between, angle_between_lines, dot, norm};
@@ -73,9 +73,14 @@ proptest! {
     /// camera whenever the plane does not pass (nearly) through the camera.
     #[test]
     fn tls_matches_reference(p in patch(any_unit_vector())) {
-        let k = fit_tls(p.points.iter().copied()).unwrap();
         let pts = all_to_f64(&p.points);
-        let r = refp::fit_tls(&pts).unwrap();
+        // The reference first (see `regression_matches_reference`), well-spread patches only.
+        let r = refp::fit_tls(&pts);
+        prop_assume!(r.as_ref().is_ok_and(|r| r.singular_values[1] >= 1e-2 * r.singular_values[0]));
+        let r = r.unwrap();
+        let k = fit_tls(p.points.iter().copied());
+        prop_assert!(k.is_ok(), "kernel refused a patch with singular values {:?}: {:?}", r.singular_values, k);
+        let k = k.unwrap();
         let l = eigenvalues(&r, pts.len());
         let tol = tolerance::plane_normal_rad(l[0], l[1] - l[2]);
         if p.sigma == 0.0 {
@@ -105,9 +110,12 @@ proptest! {
     /// planes within 60 degrees of the optical axis: the regression's own domain).
     #[test]
     fn regression_matches_reference(p in patch(facing_normal(60f64.to_radians()))) {
-        let (plane, abc) = fit_z_regression(p.points.iter().copied()).unwrap();
         let pts = all_to_f64(&p.points);
-        let r = refp::fit_z_regression(&pts).unwrap();
+        // The reference first, so that shrinking cannot wander into degenerate inputs (all
+        // points at the patch centre) and report those instead of the real failure.
+        let r = refp::fit_z_regression(&pts);
+        prop_assume!(r.is_ok());
+        let r = r.unwrap();
         // Condition number of the (x, y) covariance.
         let c = refp::centroid(&pts);
         let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
@@ -120,8 +128,20 @@ proptest! {
         let (tr, det) = (sxx + syy, sxx * syy - sxy * sxy);
         let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
         let cond = (tr / 2.0 + disc) / (tr / 2.0 - disc);
+        // Well-spread patches only (the generator gives cond <= ~256 before shrinking).
+        prop_assume!(cond <= 1e3);
+        let k = fit_z_regression(p.points.iter().copied());
+        prop_assert!(k.is_ok(), "kernel refused a patch with (x, y) condition {:.1}, spread {:.3e} mm^2: {:?}", cond, tr / pts.len() as f64, k);
+        let (plane, abc) = k.unwrap();
         let tol = tolerance::regression_normal_rad(cond, r.a.abs() + r.b.abs());
-        let err = angle_between(f64v(plane.normal), r.normal());
+        // Both oriented towards the camera (the kernel's documented convention), unless the
+        // plane nearly contains the camera origin, where only the line is defined.
+        let rn = r.normal_towards_camera(c);
+        let err = if dot(rn, c).abs() > 1e-3 * norm(c) {
+            angle_between(f64v(plane.normal), rn)
+        } else {
+            angle_between_lines(f64v(plane.normal), rn)
+        };
         prop_assert!(err <= tol, "normal off by {:e} > {:e}", err, tol);
         prop_assert!((f64::from(abc[0]) - r.a).abs() <= tol * (1.0 + r.a * r.a + r.b * r.b));
         prop_assert!((f64::from(abc[1]) - r.b).abs() <= tol * (1.0 + r.a * r.a + r.b * r.b));
@@ -177,7 +197,7 @@ proptest! {
     fn tls_is_rotation_covariant(p in patch(any_unit_vector()), axis in any_unit_vector(), angle in -3.0..3.0f64) {
         let pts = all_to_f64(&p.points);
         let c = refp::centroid(&pts);
-        let rot = |v: [f64; 3]| rodrigues(axis, angle, v);
+        let rot = |v: [f64; 3]| rotate(axis, angle, v);
         let turned: Vec<[f64; 3]> = pts
             .iter()
             .map(|q| {
@@ -231,19 +251,6 @@ proptest! {
         prop_assert_eq!(fit_tls(bad.iter().copied()).unwrap_err(), Error::NonFiniteInput);
         prop_assert_eq!(fit_z_regression(bad.iter().copied()).unwrap_err(), Error::NonFiniteInput);
     }
-}
-
-/// Rotation of `v` about the unit `axis` by `angle` (Rodrigues).
-fn rodrigues(axis: [f64; 3], angle: f64, v: [f64; 3]) -> [f64; 3] {
-    let (s, c) = angle.sin_cos();
-    let k = axis;
-    let kxv = mouthpose_tests::pose::cross(k, v);
-    let kv = dot(k, v);
-    [
-        v[0] * c + kxv[0] * s + k[0] * kv * (1.0 - c),
-        v[1] * c + kxv[1] * s + k[1] * kv * (1.0 - c),
-        v[2] * c + kxv[2] * s + k[2] * kv * (1.0 - c),
-    ]
 }
 
 /// A vertical plane (`x` constant) has no `z = a x + b y + c` form: the regression must refuse

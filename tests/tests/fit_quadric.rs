@@ -8,7 +8,9 @@
 use mouthpose_kernel::fit::quadric::fit_surface;
 use mouthpose_kernel::geom::Frame;
 use mouthpose_kernel::{Degeneracy, Error};
-use mouthpose_tests::gen::{all_to_f32, facing_normal, gaussian, plane_basis};
+use mouthpose_tests::gen::{
+    all_to_f32, any_unit_vector, facing_normal, gaussian, plane_basis, rotate,
+};
 use mouthpose_tests::plane::centroid;
 use mouthpose_tests::quadric as refq;
 use mouthpose_tests::tolerance::{self, METRIC_SUM_REL};
@@ -197,6 +199,35 @@ proptest! {
             prop_assert!(d <= tol_a + tol_b + input_shift, "translation: {:e} mm", d);
             let dp = (height(&a.coeffs, l[0], l[1]) - height(&p.coeffs, l[0], l[1])).abs();
             prop_assert!(dp <= 2.0 * tol_a, "permutation: {:e} mm", dp);
+        }
+    }
+
+    /// Rotating the cloud and the frame together about the frame origin leaves the surface
+    /// (its heights over local coordinates) alone.
+    #[test]
+    fn rotation_invariance(c in case(), axis in any_unit_vector(), angle in -3.0..3.0f64) {
+        let o = f64v(c.frame.origin_mm);
+        let turn = |p: [f64; 3]| {
+            let r = rotate(axis, angle, [p[0] - o[0], p[1] - o[1], p[2] - o[2]]);
+            [r[0] + o[0], r[1] + o[1], r[2] + o[2]]
+        };
+        let turned: Vec<[f32; 3]> = c.points.iter().map(|p| turn(f64v(*p)).map(|v| v as f32)).collect();
+        let axis32 = |a: [f32; 3]| rotate(axis, angle, f64v(a)).map(|v| v as f32);
+        let f2 = Frame { origin_mm: c.frame.origin_mm, x: axis32(c.frame.x), y: axis32(c.frame.y), z: axis32(c.frame.z) };
+        let (a, _) = fit_surface(c.points.iter().copied(), &c.frame).unwrap();
+        let (b, _) = fit_surface(turned.iter().copied(), &f2).unwrap();
+        let loc: Vec<[f64; 3]> = c.points.iter().map(|q| local(&c.frame, *q)).collect();
+        let loc2: Vec<[f64; 3]> = turned.iter().map(|q| local(&f2, *q)).collect();
+        let w_rms = (loc.iter().map(|l| l[2] * l[2]).sum::<f64>() / loc.len() as f64).sqrt();
+        let tol = tolerance::quadric_height_mm(design_condition(&loc), w_rms)
+            + tolerance::quadric_height_mm(design_condition(&loc2), w_rms);
+        let ra = refq::fit(&loc).unwrap();
+        let rb = refq::fit(&loc2).unwrap();
+        for (l, l2) in loc.iter().zip(&loc2) {
+            // Rounding the turned points and axes to f32 moves the references this much.
+            let input_shift = (ra.z_at(l[0], l[1]) - rb.z_at(l2[0], l2[1])).abs();
+            let d = (height(&a.coeffs, l[0], l[1]) - height(&b.coeffs, l2[0], l2[1])).abs();
+            prop_assert!(d <= tol + input_shift, "rotation: {:e} mm > {:e} + {:e}", d, tol, input_shift);
         }
     }
 

@@ -76,11 +76,14 @@ mod unix {
     /// the rest of the reply is dropped (nobody is reading the pty).
     const WRITE_WAIT_MS: i32 = 1000;
 
+    /// Wake-up period while idle, ms (for [`release_exclusive`]).
+    const IDLE_MS: i32 = 200;
+
     pub(super) fn run(args: &DeviceSimArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         if args.capacity == 0 {
             bail!("--capacity must be at least 1 cell");
         }
-        let (mut master, _slave, path) = open_pty()?;
+        let (mut master, slave, path) = open_pty()?;
         if let Some(link) = &args.link {
             make_link(link, &path)?;
         }
@@ -96,8 +99,10 @@ mod unix {
         let mut buf = vec![0u8; 4096];
         let mut replies = Vec::new();
         loop {
+            release_exclusive(&slave);
             let mut fds = [PollFd::new(master.as_raw_fd(), PollFlags::POLLIN)];
-            match poll(&mut fds, -1) {
+            match poll(&mut fds, IDLE_MS) {
+                Ok(0) => continue,
                 Ok(_) => {}
                 Err(nix::errno::Errno::EINTR) => continue,
                 Err(e) => return Err(e).context("poll on the pty"),
@@ -120,6 +125,17 @@ mod unix {
         }
         eprintln!("device-sim: the pty closed");
         Ok(())
+    }
+
+    /// Lets the next host open the pty even if the last one was killed before it could clear
+    /// TIOCEXCL (which, on a pty, outlives its holder while device-sim keeps the pair open).
+    /// A live host keeps its flock(2), so a second `mouthpose stream` still finds it busy.
+    fn release_exclusive(slave: &File) {
+        // SAFETY: `slave` is an open tty descriptor for the duration of the call, and TIOCNXCL
+        // takes no argument.
+        unsafe {
+            nix::libc::ioctl(slave.as_raw_fd(), nix::libc::TIOCNXCL);
+        }
     }
 
     /// A pty pair in raw mode: the master, the slave (kept open) and the slave's path.

@@ -1,9 +1,11 @@
 //! `mouthpose stream`: the same inputs, options and output as `fit`, estimated on the device
 //! over a serial link (`link`).
 //!
-//! Depth frames go as `DepthRowsChunk`s (masked pixels only, run-length and delta coded); PLY
-//! clouds as `PointChunk`s (0.01 mm fixed point: the device's points differ from the file's
-//! by up to 0.005 mm, and non-finite points are not sent). Each JSON line is `fit`'s, with
+//! Depth frames go as `DepthRowsChunk`s (masked pixels only, run-length and delta coded): the
+//! device's estimate is exactly `fit --capacity 4096`'s. PLY clouds go as `PointChunk`s in
+//! 0.01 mm fixed point, so the device sees points up to 0.005 mm from the file's (non-finite
+//! points are not sent): its estimate is exactly `fit`'s on those rounded points, and close to
+//! `fit`'s on the file (same state, normals a fraction of a degree apart). Each JSON line is `fit`'s, with
 //! `timing_us` measured at the host (`voxel`: writing the frame, while the device accumulates
 //! it; `fit`: from the last byte written to the `Result`; `total`: the round trip) and a
 //! `link` object: `bytes_sent`, `bytes_received` (everything for this input, retries and a
@@ -18,7 +20,7 @@ use std::io::Write;
 
 use anyhow::bail;
 use mouthpose_kernel::pipeline::Config;
-use mouthpose_kernel::wire::{bytes_per_masked_pixel, point_to_wire};
+use mouthpose_kernel::wire::{bytes_per_masked_pixel, point_from_wire, point_to_wire};
 use serde_json::{json, Value};
 
 use super::fit::{self, Outcome};
@@ -107,16 +109,17 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
     let mut outcome = Outcome { ok: 0, failed: 0 };
     let mut fatal: Option<LinkError> = None;
     for (name, spec) in specs {
-        let name = spec.as_ref().map_or(name, |s| s.name());
         if let Some(f) = &fatal {
             outcome.failed += 1;
             let msg = format!("not sent: the link failed on an earlier input ({f})");
+            let name = spec.as_ref().map_or(name, |s| s.name());
             print_error(out, args.json, &name, "not_sent", &msg, None)?;
             continue;
         }
         let (input, spec) = match spec.and_then(|s| Ok((s.load()?, s))) {
             Ok(x) => x,
             Err(e) => {
+                // Named as fit names it.
                 outcome.failed += 1;
                 print_error(out, args.json, &name, "input", &format!("{e:#}"), None)?;
                 continue;
@@ -195,17 +198,18 @@ fn stream_one<T: link::Transport>(
     input: &Input,
     config: &Config,
 ) -> Result<FrameReport, LinkError> {
-    let config = run::resolve_anchor(config, input);
     match input {
         Input::Cloud(points) => {
+            // The points as the device gets them (0.01 mm fixed point; non-finite ones cannot
+            // be sent), so that Open3D anchoring uses the device's own minimum bound.
+            let sendable: Vec<[f32; 3]> = points
+                .iter()
+                .filter_map(|p| point_to_wire(*p).ok().map(point_from_wire))
+                .collect();
+            let config = run::resolve_anchor(config, &Input::Cloud(sendable.clone()));
             // Point frames do not use the intrinsics: keep whatever the device has.
             let k = link.setup().map_or(link::POINTS_INTRINSICS, |(k, _)| k);
             link.configure(k, config)?;
-            let sendable: Vec<[f32; 3]> = points
-                .iter()
-                .copied()
-                .filter(|p| point_to_wire(*p).is_ok())
-                .collect();
             link.frame(name, FrameData::Points(&sendable))
         }
         Input::Depth {
@@ -213,7 +217,7 @@ fn stream_one<T: link::Transport>(
             mask,
             intrinsics,
         } => {
-            link.configure(*intrinsics, config)?;
+            link.configure(*intrinsics, run::resolve_anchor(config, input))?;
             let width = u16::try_from(depth.width)
                 .map_err(|_| LinkError::Encode(mouthpose_kernel::wire::WireError::ImageShape))?;
             link.frame(

@@ -111,15 +111,6 @@ impl Transport for SerialTransport {
     }
 }
 
-impl Drop for SerialTransport {
-    fn drop(&mut self) {
-        // TIOCEXCL outlives the file descriptor while the other side keeps the tty open (a
-        // device-sim pty): give it back so that the next session can open the port.
-        #[cfg(unix)]
-        let _ = self.port.set_exclusive(false);
-    }
-}
-
 /// One serial port present on this machine.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PortInfo {
