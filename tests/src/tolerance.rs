@@ -240,3 +240,46 @@ pub const UNIT_NORM_EPS: f64 = 16.0;
 /// up to 1 mm), while 0 of 300 did at sigma/b <= 0.1. Everywhere, including above this limit,
 /// the refined result must still be a local minimum (see `fit_ellipse.rs`).
 pub const ELLIPSE_WELL_POSED_NOISE_REL: f64 = 0.1;
+
+/// Below this `|n . c| / |c|` a plane (nearly) contains the camera origin, so "oriented
+/// towards the camera" is decided by rounding: only the normal's line is compared then, not
+/// its sign. 1e-3 is ~1000x the `f32` rounding of a normal.
+pub const ORIENTATION_AMBIGUITY_REL: f64 = 1e-3;
+
+/// Generator self-check, rad: on a noise-free generated plane the `f64` reference must find
+/// the generating normal up to the `f32` rounding of the points (1.53e-5 mm over a >= 5 mm
+/// patch, 3e-6 rad); 1e-4 rad flags a broken generator, not a kernel property.
+pub const GENERATOR_NORMAL_RAD: f64 = 1e-4;
+
+/// Reference self-check, mm: translating `f32` points and rounding them again moves the `f64`
+/// centroid by at most one rounding of a coordinate at 550 mm (3.05e-5 mm); 1e-4 mm.
+pub const REFERENCE_SHIFT_MM: f64 = 1e-4;
+
+/// Reference self-check, mm: the `f64` reference on exactly consistent inputs (three points
+/// and their plane) leaves residuals at `f64` rounding, ~1e-13 mm; 1e-9 mm.
+pub const REFERENCE_EXACT_MM: f64 = 1e-9;
+
+/// Conic round trip `from_conic(to_conic(e))` in `f32`, centre and axes, mm. The kernel
+/// documents that `f32` conic coefficients cancel badly far from the origin: at a centre 36 mm
+/// out the constant term is ~1e1, so its rounding (~1e-6) moves the centre by ~1e-4 mm and
+/// the axes alike; 1e-3 mm is a 10x margin for the shapes tested (centres <= 36 mm).
+pub const CONIC_ROUND_TRIP_MM: f64 = 1e-3;
+
+/// Conic round trip, axis angle, rad: the same rounding over axes >= 7.5 mm, ~1e-5 rad; 1e-4.
+pub const CONIC_ROUND_TRIP_RAD: f64 = 1e-4;
+
+/// Symmetry of `angle_between(a, b)` against `angle_between(b, a)`, in units of
+/// `f32::EPSILON` rad: the cross product changes sign exactly and the dot product is
+/// commutative, so any asymmetry is the last rounding of an implementation that, e.g.,
+/// normalises one argument first; 2 eps.
+pub const ANGLE_SYMMETRY_EPS: f64 = 2.0;
+
+/// Symmetry of the Euler deviation, in units of `f32::EPSILON` relative (to max(d, 1 rad)):
+/// each of the two Euler decompositions and the three wrapped differences round, <= ~6 eps
+/// in all; 8 eps.
+pub const DEVIATION_SYMMETRY_EPS: f64 = 8.0;
+
+/// `wrap_pi(a)` differs from `a` by a whole number of turns to within this many
+/// `f32::EPSILON` times `1 + |a|` turns: `f32` 2 pi is off by 1.7e-7 rad per turn, plus the
+/// roundings of `fmodf` and the shifts; 16.
+pub const WRAP_EPS: f64 = 16.0;

@@ -221,10 +221,9 @@ fn refinement_never_increases_the_cost() {
         fit_hyper(pts.iter().copied()).unwrap(),
     ] {
         let (k, _) = refine_geometric(pts.iter().copied(), start, MAX_ITER).unwrap();
-        assert!(
-            refc::geometric_cost(&p64, &to_ref(k))
-                <= refc::geometric_cost(&p64, &to_ref(start)) * (1.0 + 1e-6)
-        );
+        let start_cost = refc::geometric_cost(&p64, &to_ref(start));
+        let slack = tolerance::fit2d_cost_slack(p64.len(), start_cost, FIT2D_RESIDUAL_MM);
+        assert!(refc::geometric_cost(&p64, &to_ref(k)) <= start_cost + slack);
     }
     // max_iter = 0 returns the start bit for bit (documented).
     let start = fit_hyper(pts.iter().copied()).unwrap();

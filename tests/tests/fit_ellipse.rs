@@ -14,8 +14,8 @@ use mouthpose_tests::gen::{
     all_to_f32, all_to_f64, arc_samples, degenerate_2d, ellipse, ellipse_point_normal,
 };
 use mouthpose_tests::tolerance::{
-    self, ALGEBRAIC_EXACT_REL, ELLIPSE_FOOT_REL, ELLIPSE_WELL_POSED_NOISE_REL, FIT2D_PARAM_FLOOR,
-    FIT2D_RESIDUAL_MM, FIT2D_RMS_REL,
+    self, ALGEBRAIC_EXACT_REL, CONIC_ROUND_TRIP_MM, CONIC_ROUND_TRIP_RAD, ELLIPSE_FOOT_REL,
+    ELLIPSE_WELL_POSED_NOISE_REL, FIT2D_PARAM_FLOOR, FIT2D_RESIDUAL_MM, FIT2D_RMS_REL,
 };
 use proptest::prelude::*;
 
@@ -115,7 +115,7 @@ proptest! {
         let (k, rms) = kernel_fit(&a.points).unwrap();
         let ke = to_ref(k);
         prop_assert!(ke.semi_major_mm >= ke.semi_minor_mm && ke.semi_minor_mm > 0.0, "not normalised: {:?}", k);
-        prop_assert!(ke.angle_rad > -PI / 2.0 - 1e-6 && ke.angle_rad <= PI / 2.0 + 1e-6, "angle {}", ke.angle_rad);
+        prop_assert!(k.angle_rad > -std::f32::consts::FRAC_PI_2 && k.angle_rad <= std::f32::consts::FRAC_PI_2, "angle {}", k.angle_rad);
         let k_cost = refe::geometric_cost(&pts, &ke);
         prop_assert!(k_cost <= cost + slack, "cost {:e} > optimum {:e} + {:e}; kernel {:?} ref {:?}", k_cost, cost, slack, ke, r);
         let d = differences(&ke, &r);
@@ -288,12 +288,16 @@ fn conic_round_trip() {
         let back = Ellipse2::from_conic(e.to_conic()).unwrap();
         let d = differences(&to_ref(back), &to_ref(e));
         assert!(
-            d.iter().take(4).all(|v| *v < 1e-3) && d[4] < 1e-4,
+            d.iter().take(4).all(|v| *v < CONIC_ROUND_TRIP_MM) && d[4] < CONIC_ROUND_TRIP_RAD,
             "{back:?} vs {e:?}"
         );
         let q = refe::ellipse_from_conic(e.to_conic().map(f64::from)).unwrap();
         assert!(
-            differences(&q, &to_ref(e)).iter().all(|v| *v < 1e-3),
+            differences(&q, &to_ref(e))
+                .iter()
+                .take(4)
+                .all(|v| *v < CONIC_ROUND_TRIP_MM)
+                && differences(&q, &to_ref(e))[4] < CONIC_ROUND_TRIP_RAD,
             "{q:?}"
         );
     }

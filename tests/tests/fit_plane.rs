@@ -12,7 +12,10 @@ use mouthpose_tests::gen::{
 };
 use mouthpose_tests::plane as refp;
 use mouthpose_tests::pose::{angle_between, angle_between_lines, dot, norm};
-use mouthpose_tests::tolerance::{self, PLANE_CENTROID_MM, UNIT_NORM_EPS};
+use mouthpose_tests::tolerance::{
+    self, GENERATOR_NORMAL_RAD, ORIENTATION_AMBIGUITY_REL, PLANE_CENTROID_MM, REFERENCE_EXACT_MM,
+    REFERENCE_SHIFT_MM, UNIT_NORM_EPS,
+};
 use proptest::prelude::*;
 
 /// A noisy planar patch: unit normal, centre at 200-500 mm depth, half-extents 5-40 mm along
@@ -86,7 +89,7 @@ proptest! {
         if p.sigma == 0.0 {
             // Generator sanity: without noise the reference finds the generating plane (up to
             // the f32 rounding of the inputs, 1.5e-5 mm over >= 5 mm).
-            prop_assert!(angle_between_lines(r.normal, p.normal) < 1e-4);
+            prop_assert!(angle_between_lines(r.normal, p.normal) < GENERATOR_NORMAL_RAD);
         }
         let kn = f64v(k.plane.normal);
         let err = angle_between_lines(kn, r.normal);
@@ -94,7 +97,7 @@ proptest! {
         prop_assert!((norm(kn) - 1.0).abs() <= UNIT_NORM_EPS * f64::from(f32::EPSILON), "|n| - 1 = {:e}", norm(kn) - 1.0);
         // Orientation: both face the camera unless the plane nearly contains the origin.
         let c = r.centroid_mm;
-        if dot(r.normal, c).abs() > 1e-3 * norm(c) {
+        if dot(r.normal, c).abs() > ORIENTATION_AMBIGUITY_REL * norm(c) {
             prop_assert!(dot(kn, f64v(k.plane.point_mm)) < 0.0, "kernel normal faces away: {:?}", kn);
             prop_assert!(angle_between(kn, r.normal) <= tol);
         }
@@ -137,7 +140,7 @@ proptest! {
         // Both oriented towards the camera (the kernel's documented convention), unless the
         // plane nearly contains the camera origin, where only the line is defined.
         let rn = r.normal_towards_camera(c);
-        let err = if dot(rn, c).abs() > 1e-3 * norm(c) {
+        let err = if dot(rn, c).abs() > ORIENTATION_AMBIGUITY_REL * norm(c) {
             angle_between(f64v(plane.normal), rn)
         } else {
             angle_between_lines(f64v(plane.normal), rn)
@@ -184,7 +187,7 @@ proptest! {
         let shift = [t.0, t.1, t.2];
         for ax in 0..3 {
             let moved_ref = rb.centroid_mm[ax] - ra.centroid_mm[ax];
-            prop_assert!((moved_ref - shift[ax]).abs() < 1e-4, "reference centroid moved by {} not {}", moved_ref, shift[ax]);
+            prop_assert!((moved_ref - shift[ax]).abs() < REFERENCE_SHIFT_MM, "reference centroid moved by {} not {}", moved_ref, shift[ax]);
             let d = f64::from(b.plane.point_mm[ax]) - f64::from(a.plane.point_mm[ax]) - moved_ref;
             prop_assert!(d.abs() <= 2.0 * PLANE_CENTROID_MM, "axis {}: {}", ax, d);
             prop_assert!((f64::from(c.plane.point_mm[ax]) - f64::from(a.plane.point_mm[ax])).abs() <= 2.0 * PLANE_CENTROID_MM);
@@ -261,7 +264,9 @@ fn vertical_plane_is_refused_by_the_regression_only() {
         .map(|i| [25.0, (i % 10) as f32 * 2.0, 300.0 + (i / 10) as f32 * 2.0])
         .collect();
     let k = fit_tls(pts.iter().copied()).unwrap();
-    assert!((k.plane.normal[0].abs() - 1.0).abs() < 1e-6);
+    assert!(
+        (f64::from(k.plane.normal[0]).abs() - 1.0).abs() <= UNIT_NORM_EPS * f64::from(f32::EPSILON)
+    );
     assert_eq!(
         fit_z_regression(pts.iter().copied()).unwrap_err(),
         Error::Degenerate(Degeneracy::Collinear)
@@ -289,7 +294,7 @@ proptest! {
         let l = eigenvalues(&r, 3);
         let tol = tolerance::plane_normal_rad(l[0], l[1] - l[2]);
         prop_assert!(angle_between_lines(f64v(k.plane.normal), r.normal) <= tol);
-        prop_assert!(r.rms_distance_mm < 1e-9);
+        prop_assert!(r.rms_distance_mm < REFERENCE_EXACT_MM);
         prop_assert!(f64::from(k.rms_mm).powi(2) <= tolerance::plane_rms_sq_mm2(l[0]));
     }
 }

@@ -159,7 +159,7 @@ proptest! {
         prop_assert_eq!(m.count as usize, loc.len());
         prop_assert!((f64::from(m.rmse_mm) - r.rmse_mm).abs() <= tol + METRIC_SUM_REL * r.rmse_mm, "rmse {} vs {}", m.rmse_mm, r.rmse_mm);
         prop_assert!((f64::from(m.mae_mm) - r.mae_mm).abs() <= tol + METRIC_SUM_REL * r.mae_mm, "mae {} vs {}", m.mae_mm, r.mae_mm);
-        prop_assert!(m.mae_mm <= m.rmse_mm * (1.0 + 1e-6));
+        prop_assert!(f64::from(m.mae_mm) <= f64::from(m.rmse_mm) * (1.0 + METRIC_SUM_REL));
         let mean_w = loc.iter().map(|l| l[2]).sum::<f64>() / n;
         let var_w = loc.iter().map(|l| (l[2] - mean_w).powi(2)).sum::<f64>() / n;
         if let Some(r2) = r.r_squared {

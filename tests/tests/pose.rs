@@ -17,7 +17,8 @@ use mouthpose_tests::pose::{
     orthonormality_error, EulerZyx, Mat3,
 };
 use mouthpose_tests::tolerance::{
-    ANGLE_EPS, EULER_EPS, EULER_MATRIX_ROUND_TRIP, ORTHONORMAL_EPS, ROTATION_EPS, ULP_512_MM,
+    ANGLE_EPS, ANGLE_SYMMETRY_EPS, DEVIATION_SYMMETRY_EPS, EULER_EPS, EULER_MATRIX_ROUND_TRIP,
+    ORIENTATION_AMBIGUITY_REL, ORTHONORMAL_EPS, ROTATION_EPS, ULP_512_MM, UNIT_NORM_EPS, WRAP_EPS,
 };
 use proptest::prelude::*;
 
@@ -92,7 +93,7 @@ proptest! {
         let r32 = r.map(|row| row.map(|v| v as f32));
         let angles = euler_zyx_from_rotation(&r32);
         prop_assert!(angles.iter().all(|a| a.is_finite()));
-        prop_assert!(f64::from(angles[1]).abs() <= FRAC_PI_2 + EPS, "phi {} outside [-pi/2, pi/2]", angles[1]);
+        prop_assert!(angles[1].abs() <= std::f32::consts::FRAC_PI_2, "phi {} outside [-pi/2, pi/2]", angles[1]);
         let back = refp::rotation_from_euler(EulerZyx {
             theta_rad: f64::from(angles[0]),
             phi_rad: f64::from(angles[1]),
@@ -114,7 +115,7 @@ proptest! {
         let k2 = angle_between_rad(kb, ka);
         let r = angle_between(ka.map(f64::from), kb.map(f64::from));
         prop_assert!((0.0..=std::f32::consts::PI).contains(&k), "{} outside [0, pi]", k);
-        prop_assert!((f64::from(k) - f64::from(k2)).abs() <= 2.0 * EPS, "not symmetric: {} vs {}", k, k2);
+        prop_assert!((f64::from(k) - f64::from(k2)).abs() <= ANGLE_SYMMETRY_EPS * EPS, "not symmetric: {} vs {}", k, k2);
         prop_assert!((f64::from(k) - r).abs() <= ANGLE_EPS * EPS, "{} vs {}", k, r);
     }
 
@@ -186,8 +187,8 @@ proptest! {
         let cond = norm(a) * norm(b) / norm(r);
         let tol = ORTHONORMAL_EPS * EPS + 4.0 * ULP_512_MM / e1.0.min(e2.0) * cond;
         prop_assert!(angle_between_lines(k, r) <= tol, "{:e} > {:e}", angle_between_lines(k, r), tol);
-        prop_assert!((norm(k) - 1.0).abs() <= 4.0 * EPS);
-        if dot(r, q1).abs() > 1e-3 * norm(r) * norm(q1) {
+        prop_assert!((norm(k) - 1.0).abs() <= UNIT_NORM_EPS * EPS);
+        if dot(r, q1).abs() > ORIENTATION_AMBIGUITY_REL * norm(r) * norm(q1) {
             prop_assert!(dot(k, q1) < 0.0, "normal {:?} faces away from the camera at {:?}", k, q1);
         }
     }
@@ -199,11 +200,11 @@ proptest! {
         let w = wrap_pi(a);
         prop_assert!(w > -std::f32::consts::PI && w <= std::f32::consts::PI, "{} -> {}", a, w);
         let turns = (f64::from(a) - f64::from(w)) / (2.0 * PI);
-        prop_assert!((turns - turns.round()).abs() <= 16.0 * EPS * (1.0 + f64::from(a).abs()), "{} -> {} is {} turns", a, w, turns);
+        prop_assert!((turns - turns.round()).abs() <= WRAP_EPS * EPS * (1.0 + f64::from(a).abs()), "{} -> {} is {} turns", a, w, turns);
         let (n32, m32) = (unit32(n), unit32(m));
         prop_assert_eq!(euler_deviation_rad(n32, n32), 0.0);
         let (d1, d2) = (euler_deviation_rad(n32, m32), euler_deviation_rad(m32, n32));
-        prop_assert!(d1 >= 0.0 && (d1 - d2).abs() <= 8.0 * f32::EPSILON * d1.max(1.0), "{} vs {}", d1, d2);
+        prop_assert!(d1 >= 0.0 && f64::from((d1 - d2).abs()) <= DEVIATION_SYMMETRY_EPS * EPS * f64::from(d1.max(1.0)), "{} vs {}", d1, d2);
     }
 }
 

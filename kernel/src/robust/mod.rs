@@ -315,7 +315,14 @@ fn contour_plane(
         c.iter().all(|v| v.is_finite()).then_some((c, s))
     };
     let model = |c: &([f32; PLANE_TERMS], f32), p: [f32; 3]| basis(p, c.1, true).dot(&V::from(c.0));
-    let fit = |contour: &Contour| solve(contour, true).or_else(|| solve(contour, false));
+    // The bowl terms need most of the closed curve; on a short arc they trade off against the
+    // tilt.
+    let fit = |contour: &Contour| {
+        let full = 5 * contour.count() >= 3 * BINS;
+        full.then(|| solve(contour, true))
+            .flatten()
+            .or_else(|| solve(contour, false))
+    };
     let mut c = fit(contour).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
     let m = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
     let limit = (3.0 * m.rmse_mm).max(0.8);
@@ -618,7 +625,7 @@ fn closed_estimate(
     let f = &a.frame;
     // The outer border of the lips lies on the skin: its plane (with the symmetric bowl term)
     // faces where the face faces, whatever the lips' own asymmetry.
-    let outer = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok();
+    let outer = outer_ring(cells, a);
     let line = closed::lip_line(
         cells,
         |p| a.is_surface(p),
@@ -732,7 +739,7 @@ fn closed_estimate(
 
 /// The normal of the outer lip border's plane (with the bowl terms), camera frame.
 fn outer_ring_normal(cells: &[Voxel], a: &Analysis) -> Option<[f32; 3]> {
-    let mut o = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok()?;
+    let mut o = outer_ring(cells, a)?;
     let c2 = o.curve.centre();
     let axis = match o.curve {
         Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
@@ -743,4 +750,28 @@ fn outer_ring_normal(cells: &[Voxel], a: &Analysis) -> Option<[f32; 3]> {
         a.frame.dir_to_camera(n_local),
         a.frame.origin_mm,
     ))
+}
+
+/// Largest plausible semi-axis of a lip outline, mm.
+const OUTER_MAX_SEMI_MM: f32 = 40.0;
+/// Smallest plausible semi-minor axis of a lip outline, mm.
+const OUTER_MIN_SEMI_MM: f32 = 4.0;
+/// Farthest the outline's centre may lie from the lip points' centroid, mm.
+const OUTER_MAX_OFFSET_MM: f32 = 12.0;
+
+/// The outer lip border, traced and fitted, if it looks like a lip outline: at least half of
+/// it traced (an occluder hides the rest), a plausible size, centred on the lips. A border
+/// fitted to a short arc can put its centre anywhere; such a border is not used.
+fn outer_ring(cells: &[Voxel], a: &Analysis) -> Option<ContourResult> {
+    let o = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok()?;
+    let Curve::Ellipse(e) = o.curve else {
+        return Some(o);
+    };
+    let c = a.surface_centroid;
+    let offset = libm::hypotf(e.centre_mm[0] - c[0], e.centre_mm[1] - c[1]);
+    let plausible = 2 * o.contour.count() >= BINS
+        && e.semi_major_mm <= OUTER_MAX_SEMI_MM
+        && e.semi_minor_mm >= OUTER_MIN_SEMI_MM
+        && offset <= OUTER_MAX_OFFSET_MM;
+    plausible.then_some(o)
 }

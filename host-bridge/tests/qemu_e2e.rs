@@ -1,0 +1,809 @@
+//! End to end under QEMU: the STM32F405 firmware (`firmware-example/`, the kernel's `Service`
+//! on USART1) boots on QEMU's `netduinoplus2` in `serve` mode with its UART on a pty, and
+//! `mouthpose stream` sends it synthetic scenes of every state (closed, half-open, open; clean
+//! and with a spoon), as depth frames and as clouds. The device's answers must be the
+//! in-process kernel's (`mouthpose fit --json --capacity 4096`, same options): the same state,
+//! normals within 1e-3, centres within 0.01 mm, the same point counts, the same errors.
+//!
+//! Clouds are compared with `fit` on the cloud as the device receives it: `stream` sends
+//! points in 0.01 mm fixed point (`wire::point_to_wire`, non-finite points dropped), and the
+//! robust pipeline's discrete choices (RANSAC inliers, contour cells) can differ on points
+//! moved by 0.005 mm, so `fit` on the original `cloud.ply` is only printed next to it.
+//!
+//! # Running it
+//! The test needs `qemu-system-arm` (Debian: `apt-get install -y qemu-system-arm`),
+//! `defmt-print` (`cargo install defmt-print --locked`; on `PATH`, in `~/.cargo/bin`, or
+//! `DEFMT_PRINT`), `timeout` and `stdbuf` (coreutils), and the firmware ELF. It is
+//! `#[ignore]`d so that a plain `cargo test --workspace` does not need QEMU; `ci.sh` (function
+//! `firmware`) and `scripts/qemu-e2e.sh` run it with `--ignored`:
+//!
+//! ```sh
+//! cargo test --release -p mouthpose --test qemu_e2e -- --ignored --nocapture
+//! ```
+//!
+//! When it runs, anything missing is a loud failure with the command that installs it, never
+//! a silent pass. The firmware: `MOUTHPOSE_FIRMWARE_ELF=path` uses that ELF (it must exist);
+//! otherwise the test runs `cargo build --release --locked` in `firmware-example/` itself
+//! (bounded by [`BUILD_LIMIT`]; a no-op when `ci.sh` or the script has built it already).
+//!
+//! # Nothing hangs
+//! QEMU runs under `timeout` ([`QEMU_LIMIT`]) in its own process group, which [`Qemu`]'s
+//! `Drop` terminates (then kills); every command is bounded ([`COMMAND_LIMIT`]) and killed
+//! past its limit; every wait for output has a deadline.
+//!
+//! # QEMU's pty
+//! QEMU prints `char device redirected to /dev/pts/N` on stdout before the guest runs (read
+//! here through `stdbuf -oL`, the rest of stdout being the firmware's defmt log, decoded by
+//! `defmt-print` into a file). QEMU discards what the guest writes while nobody holds the pty
+//! open and notices an opened pty about a second later: `stream` speaks first and sends
+//! `Hello` again after its timeout, so nothing more is needed here.
+//!
+//! The firmware logs what each frame cost it (`serve: frame ...`: instructions under
+//! `-icount shift=0`, stack high-water); the test prints them per scene (docs/BENCHMARKS.md).
+
+#![cfg(unix)]
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::thread;
+use std::time::{Duration, Instant};
+
+use mouthpose::io::{read_ply, write_ply, PlyFormat};
+use mouthpose_kernel::wire::{point_from_wire, point_to_wire};
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_mouthpose");
+const FIRMWARE_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware-example");
+const ELF_IN_TARGET: &str = "thumbv7em-none-eabihf/release/mouthpose-firmware-example";
+/// The firmware's grid (its default build) and `fit --capacity`.
+const CELLS: &str = "4096";
+
+/// Building the firmware from scratch (dependencies included) on 2 cores takes about a minute.
+const BUILD_LIMIT: Duration = Duration::from_secs(900);
+/// QEMU's own limit (`timeout`), in case everything else fails.
+const QEMU_LIMIT_S: u32 = 600;
+/// Any one `mouthpose` command.
+const COMMAND_LIMIT: Duration = Duration::from_secs(240);
+/// Boot to `serve: USART1` (the self-test runs first).
+const BOOT_LIMIT: Duration = Duration::from_secs(60);
+/// `stream --timeout-ms`: generous, for a slow or busy CI machine (an answer normally takes
+/// well under a second under QEMU).
+const STREAM_TIMEOUT_MS: &str = "10000";
+
+const NORMAL_TOL: f64 = 1e-3;
+const CENTRE_TOL_MM: f64 = 1e-2;
+
+// ---- tools ---------------------------------------------------------------------------------
+
+/// `name` on `PATH`, or panics with how to install it.
+fn require_tool(name: &str, install: &str) -> PathBuf {
+    find_on_path(name).unwrap_or_else(|| {
+        panic!("qemu_e2e: `{name}` not found on PATH; install it with: {install}")
+    })
+}
+
+fn find_on_path(name: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+}
+
+fn defmt_print() -> PathBuf {
+    if let Some(p) = std::env::var_os("DEFMT_PRINT") {
+        let p = PathBuf::from(p);
+        assert!(
+            p.is_file(),
+            "qemu_e2e: DEFMT_PRINT={} does not exist",
+            p.display()
+        );
+        return p;
+    }
+    if let Some(p) = find_on_path("defmt-print") {
+        return p;
+    }
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")));
+    if let Some(p) = home
+        .map(|h| h.join("bin/defmt-print"))
+        .filter(|p| p.is_file())
+    {
+        return p;
+    }
+    panic!("qemu_e2e: defmt-print not found (PATH, ~/.cargo/bin, DEFMT_PRINT); install it with: cargo install defmt-print --locked")
+}
+
+// ---- bounded processes ---------------------------------------------------------------------
+
+/// A child that is killed and reaped when dropped.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Guard {
+    /// Waits for the exit, at most `limit`; panics (the drop kills it) past it.
+    fn wait_for(&mut self, limit: Duration, what: &str) -> ExitStatus {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.0.try_wait().expect("try_wait") {
+                return s;
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "qemu_e2e: {what}: still running after {limit:?}, killed"
+            );
+            thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// What a finished command said.
+struct Run {
+    status: ExitStatus,
+    stdout: String,
+    stderr: String,
+}
+
+/// Runs `cmd` to completion within `limit`, capturing its output.
+fn run_bounded(mut cmd: Command, limit: Duration, what: &str) -> Run {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("qemu_e2e: cannot start {what}: {e}"));
+    let (out, err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    let out = thread::spawn(move || read_all(out));
+    let err = thread::spawn(move || read_all(err));
+    let mut guard = Guard(child);
+    let status = guard.wait_for(limit, what);
+    Run {
+        status,
+        stdout: out.join().unwrap(),
+        stderr: err.join().unwrap(),
+    }
+}
+
+fn read_all(mut r: impl Read) -> String {
+    let mut s = String::new();
+    let _ = r.read_to_string(&mut s);
+    s
+}
+
+fn mouthpose(args: &[&str]) -> Run {
+    let mut cmd = Command::new(BIN);
+    cmd.args(args);
+    run_bounded(cmd, COMMAND_LIMIT, &format!("mouthpose {}", args.join(" ")))
+}
+
+fn json_lines(run: &Run, what: &str) -> Vec<Value> {
+    run.stdout
+        .lines()
+        .map(|l| {
+            serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("{what}: not JSON ({e}): {l}\nstderr: {}", run.stderr))
+        })
+        .collect()
+}
+
+// ---- the firmware --------------------------------------------------------------------------
+
+/// The firmware ELF: `MOUTHPOSE_FIRMWARE_ELF`, or built here.
+fn firmware_elf() -> PathBuf {
+    if let Some(p) = std::env::var_os("MOUTHPOSE_FIRMWARE_ELF") {
+        let p = PathBuf::from(p);
+        assert!(
+            p.is_file(),
+            "qemu_e2e: MOUTHPOSE_FIRMWARE_ELF={} does not exist (build it with `cargo build --release` in firmware-example/)",
+            p.display()
+        );
+        return p;
+    }
+    let dir = Path::new(FIRMWARE_DIR)
+        .canonicalize()
+        .expect("firmware-example/ exists");
+    let target_dir = dir.join("target");
+    let timeout = require_tool("timeout", "apt-get install -y coreutils");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = Command::new(timeout);
+    cmd.arg("-k")
+        .arg("10")
+        .arg(BUILD_LIMIT.as_secs().to_string())
+        .arg(cargo)
+        .args(["build", "--release", "--locked", "--target-dir"])
+        .arg(&target_dir)
+        .current_dir(&dir)
+        // The host build's settings must not leak into the thumbv7em build; the test wants
+        // the default grid (its Info and `--capacity 4096`).
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .env_remove("CARGO_BUILD_RUSTFLAGS")
+        .env_remove("MOUTHPOSE_FW_GRID_CELLS");
+    eprintln!(
+        "qemu_e2e: building the firmware (cargo build --release --locked in {})",
+        dir.display()
+    );
+    let built = run_bounded(cmd, BUILD_LIMIT + Duration::from_secs(30), "firmware build");
+    assert!(
+        built.status.success(),
+        "qemu_e2e: the firmware build failed ({}; 124 = timed out after {:?}); needs `rustup target add thumbv7em-none-eabihf`:\n{}",
+        built.status,
+        BUILD_LIMIT,
+        built.stderr
+    );
+    let elf = target_dir.join(ELF_IN_TARGET);
+    assert!(
+        elf.is_file(),
+        "qemu_e2e: the firmware build succeeded but {} is missing",
+        elf.display()
+    );
+    elf
+}
+
+/// The firmware running under QEMU in `serve` mode, with its UART on a pty. Dropping it ends
+/// QEMU's whole process group (`timeout` and QEMU) and the log decoder.
+struct Qemu {
+    pgid: u32,
+    qemu: Option<Child>,
+    decoder: Option<Child>,
+    copier: Option<thread::JoinHandle<()>>,
+    pty: String,
+    log: PathBuf,
+}
+
+impl Qemu {
+    fn boot(elf: &Path, log: PathBuf) -> Qemu {
+        let qemu = require_tool(
+            "qemu-system-arm",
+            "apt-get update && apt-get install -y qemu-system-arm",
+        );
+        let stdbuf = require_tool("stdbuf", "apt-get install -y coreutils");
+        require_tool("timeout", "apt-get install -y coreutils");
+        let decoder_bin = defmt_print();
+        let semihosting = "enable=on,target=native,arg=mouthpose-firmware-example,arg=serve";
+        let mut child = Command::new(stdbuf)
+            .arg("-oL")
+            .args(["timeout", "-k", "5", &QEMU_LIMIT_S.to_string()])
+            .arg(qemu)
+            .args([
+                "-machine",
+                "netduinoplus2",
+                "-nographic",
+                "-monitor",
+                "none",
+            ])
+            .args(["-icount", "shift=0", "-semihosting-config", semihosting])
+            .args(["-serial", "pty", "-kernel"])
+            .arg(elf)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .process_group(0)
+            .spawn()
+            .expect("qemu_e2e: cannot start QEMU");
+        let pgid = child.id();
+        let stdout = child.stdout.take().expect("QEMU stdout");
+        let mut decoder = Command::new(decoder_bin)
+            .arg("-e")
+            .arg(elf)
+            .stdin(Stdio::piped())
+            .stdout(File::create(&log).expect("create the log file"))
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("qemu_e2e: cannot start defmt-print");
+        let decoder_in = decoder.stdin.take().expect("defmt-print stdin");
+        let (tx, rx) = mpsc::channel();
+        let copier = thread::spawn(move || copy_log(stdout, decoder_in, tx));
+        let mut q = Qemu {
+            pgid,
+            qemu: Some(child),
+            decoder: Some(decoder),
+            copier: Some(copier),
+            pty: String::new(),
+            log,
+        };
+        let line = rx
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|_| {
+                panic!("qemu_e2e: QEMU printed no `char device redirected to` line within 30 s")
+            });
+        q.pty = line
+            .split("redirected to ")
+            .nth(1)
+            .and_then(|s| s.split_whitespace().next())
+            .unwrap_or_else(|| panic!("qemu_e2e: unexpected first line from QEMU: {line:?}"))
+            .to_string();
+        assert!(
+            Path::new(&q.pty).exists(),
+            "qemu_e2e: {} does not exist",
+            q.pty
+        );
+        q.wait_for_log("serve: USART1", BOOT_LIMIT);
+        q
+    }
+
+    /// Waits until the decoded log has a line containing `needle`.
+    fn wait_for_log(&mut self, needle: &str, limit: Duration) {
+        let t0 = Instant::now();
+        loop {
+            if self.log_text().contains(needle) {
+                return;
+            }
+            if let Some(s) = self.qemu.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
+                panic!(
+                    "qemu_e2e: QEMU exited ({s}) before `{needle}`; log:\n{}",
+                    self.log_text()
+                );
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "qemu_e2e: no `{needle}` in the firmware log after {limit:?}; log:\n{}",
+                self.log_text()
+            );
+            thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// The `serve: frame` lines so far.
+    fn frame_costs(&self) -> Vec<FrameCost> {
+        self.log_text()
+            .lines()
+            .filter(|l| l.contains("serve: frame"))
+            .map(FrameCost::parse)
+            .collect()
+    }
+
+    fn signal_group(&self, signal: &str) {
+        let _ = Command::new("kill")
+            .args([signal, "--", &format!("-{}", self.pgid)])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+    }
+}
+
+impl Drop for Qemu {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.qemu.take() {
+            self.signal_group("-TERM");
+            let t0 = Instant::now();
+            while child.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5)
+            {
+                thread::sleep(Duration::from_millis(20));
+            }
+            self.signal_group("-KILL");
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        // QEMU's stdout is closed now: the copier ends, then defmt-print sees EOF.
+        if let Some(c) = self.copier.take() {
+            let _ = c.join();
+        }
+        if let Some(mut d) = self.decoder.take() {
+            let t0 = Instant::now();
+            while d.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+                thread::sleep(Duration::from_millis(20));
+            }
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+    }
+}
+
+/// QEMU's stdout: the first line (the pty) to `first`, the rest (the defmt stream) to
+/// defmt-print.
+fn copy_log(stdout: impl Read, mut decoder: ChildStdin, first: mpsc::Sender<String>) {
+    let mut reader = BufReader::new(stdout);
+    let mut line = String::new();
+    if reader.read_line(&mut line).is_err() {
+        return;
+    }
+    let _ = first.send(line.trim_end().to_string());
+    let mut buf = [0u8; 4096];
+    loop {
+        match reader.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => {
+                if decoder.write_all(&buf[..n]).is_err() {
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// One `serve: frame FrameCost { seq, calls, bytes_in, bytes_out, instructions, last_call },
+/// StackUsage { size_bytes, used_bytes, current_bytes }` line.
+#[derive(Debug, Clone, Copy)]
+struct FrameCost {
+    seq: u64,
+    bytes_in: u64,
+    instructions: u64,
+    last_call: u64,
+    stack_used: u64,
+}
+
+impl FrameCost {
+    fn parse(line: &str) -> FrameCost {
+        let field = |name: &str| -> u64 {
+            let at = line
+                .find(&format!("{name}: "))
+                .unwrap_or_else(|| panic!("no {name} in {line:?}"));
+            line[at + name.len() + 2..]
+                .chars()
+                .take_while(char::is_ascii_digit)
+                .collect::<String>()
+                .parse()
+                .unwrap_or_else(|_| panic!("bad {name} in {line:?}"))
+        };
+        FrameCost {
+            seq: field("seq"),
+            bytes_in: field("bytes_in"),
+            instructions: field("instructions"),
+            last_call: field("last_call"),
+            stack_used: field("used_bytes"),
+        }
+    }
+}
+
+// ---- scenes and comparisons ----------------------------------------------------------------
+
+/// A scratch directory under the target's tmp dir, removed at the end unless the test failed.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new() -> Scratch {
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("qemu_e2e");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create the scratch directory");
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if thread::panicking() {
+            eprintln!(
+                "qemu_e2e: scenes and the firmware log kept in {}",
+                self.0.display()
+            );
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// `mouthpose synth --count 1`: one scene of each state, clean and with a spoon.
+fn synth_scenes(root: &Path) -> Vec<PathBuf> {
+    let out = root.join("scenes");
+    let out_s = out.display().to_string();
+    let run = mouthpose(&[
+        "synth",
+        "--out",
+        &out_s,
+        "--count",
+        "1",
+        "--seed",
+        "7",
+        "--perturb",
+        "none,spoon",
+    ]);
+    assert!(
+        run.status.success(),
+        "mouthpose synth failed: {}",
+        run.stderr
+    );
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&out)
+        .expect("synth wrote its directory")
+        .map(|e| e.expect("dir entry").path())
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    for state in ["closed", "half_open", "open"] {
+        assert!(
+            dirs.iter()
+                .any(|d| d.file_name().unwrap().to_string_lossy().starts_with(state)),
+            "no {state} scene in {dirs:?}"
+        );
+    }
+    dirs
+}
+
+/// The scene's cloud as the device receives it: 0.01 mm fixed point, non-finite points
+/// dropped (what `stream` sends).
+fn wire_cloud(scene: &Path, out: &Path) -> PathBuf {
+    let points = read_ply(&scene.join("cloud.ply")).expect("read cloud.ply");
+    let sent: Vec<[f32; 3]> = points
+        .iter()
+        .filter_map(|p| point_to_wire(*p).ok().map(point_from_wire))
+        .collect();
+    let name = scene.file_name().unwrap().to_string_lossy().into_owned();
+    let path = out.join(format!("{name}.wire.ply"));
+    write_ply(&path, &sent, PlyFormat::BinaryLittleEndian).expect("write the wire cloud");
+    path
+}
+
+/// `.../open_none_0000` or `.../open_none_0000/cloud.ply` -> `open_none_0000`.
+fn scene_name(input: &str) -> String {
+    let p = Path::new(input);
+    let p = if p.extension().is_some_and(|e| e == "ply") {
+        p.parent().unwrap_or(p)
+    } else {
+        p
+    };
+    p.file_name()
+        .map_or_else(|| input.to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+fn vec3(v: &Value, key: &str) -> [f64; 3] {
+    let a = v[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("no {key} in {v}"));
+    [0, 1, 2].map(|i| a[i].as_f64().expect("number"))
+}
+
+fn max_diff(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max)
+}
+
+fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let dot: f64 = (0..3).map(|i| a[i] * b[i]).sum();
+    let n = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    (dot / (n(a) * n(b))).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Asserts that the device's line `got` is the in-process line `want`.
+fn assert_same(label: &str, got: &Value, want: &Value) {
+    assert_eq!(got["ok"], want["ok"], "{label}: device {got}\nfit {want}");
+    if want["ok"] != true {
+        assert_eq!(
+            got["error"], want["error"],
+            "{label}: the device's error differs from fit's"
+        );
+        return;
+    }
+    assert_eq!(got["state"], want["state"], "{label}: state");
+    assert_eq!(
+        got["state_source"], want["state_source"],
+        "{label}: state source"
+    );
+    assert_eq!(got["mode"], want["mode"], "{label}: mode");
+    assert_eq!(got["points"], want["points"], "{label}: point counts");
+    let dn = max_diff(vec3(got, "normal"), vec3(want, "normal"));
+    assert!(
+        dn <= NORMAL_TOL,
+        "{label}: normals differ by {dn}: {} vs {}",
+        got["normal"],
+        want["normal"]
+    );
+    let dc = max_diff(vec3(got, "centre_mm"), vec3(want, "centre_mm"));
+    assert!(
+        dc <= CENTRE_TOL_MM,
+        "{label}: centres differ by {dc} mm: {} vs {}",
+        got["centre_mm"],
+        want["centre_mm"]
+    );
+    assert_eq!(
+        got["model"]["kind"], want["model"]["kind"],
+        "{label}: model kind"
+    );
+    assert_eq!(
+        got["link"]["retries"], 0,
+        "{label}: a pty needs no retries: {}",
+        got["link"]
+    );
+}
+
+/// One streamed input, for the cost table.
+struct Streamed {
+    label: String,
+    points: u64,
+    wire_bytes_per_point: f64,
+}
+
+#[test]
+#[ignore = "needs qemu-system-arm, defmt-print and the thumbv7em firmware: run by `./ci.sh firmware` and scripts/qemu-e2e.sh (`-- --ignored`)"]
+fn firmware_under_qemu_answers_like_fit() {
+    let t_start = Instant::now();
+    let scratch = Scratch::new();
+    let elf = firmware_elf();
+    let scenes = synth_scenes(&scratch.0);
+    let scene_args: Vec<String> = scenes.iter().map(|p| p.display().to_string()).collect();
+    let qemu = Qemu::boot(&elf, scratch.0.join("firmware.log"));
+    eprintln!(
+        "qemu_e2e: firmware {} serving on {} (booted in {:.1} s)",
+        elf.display(),
+        qemu.pty,
+        t_start.elapsed().as_secs_f64()
+    );
+
+    let mut streamed: Vec<Streamed> = Vec::new();
+    let mut record = |lines: &[Value], kind: &str| {
+        for v in lines {
+            let label = format!(
+                "{} ({kind})",
+                scene_name(v["input"].as_str().unwrap_or("?"))
+            );
+            streamed.push(Streamed {
+                label,
+                points: v["points"]["input"].as_u64().unwrap_or(0),
+                wire_bytes_per_point: v["link"]["bytes_per_masked_pixel"].as_f64().unwrap_or(0.0),
+            });
+        }
+    };
+
+    // Depth frames, with the default options and with other ones.
+    for options in [
+        &[][..],
+        &["--mode", "paper", "--voxel", "2", "--state", "open"][..],
+    ] {
+        let mut args = vec![
+            "stream",
+            "--port",
+            &qemu.pty,
+            "--json",
+            "--timeout-ms",
+            STREAM_TIMEOUT_MS,
+            "--capacity",
+            CELLS,
+            "--prefer",
+            "depth",
+        ];
+        args.extend_from_slice(options);
+        args.extend(scene_args.iter().map(String::as_str));
+        let run = mouthpose(&args);
+        assert!(
+            run.status.code() == Some(0) || run.status.code() == Some(3),
+            "stream {options:?} failed ({}): {}\nfirmware log:\n{}",
+            run.status,
+            run.stderr,
+            qemu.log_text()
+        );
+        let got = json_lines(&run, "stream");
+        let mut fit_args = vec!["fit", "--json", "--capacity", CELLS, "--prefer", "depth"];
+        fit_args.extend_from_slice(options);
+        fit_args.extend(scene_args.iter().map(String::as_str));
+        let want = json_lines(&mouthpose(&fit_args), "fit");
+        assert_eq!(
+            got.len(),
+            scenes.len(),
+            "one stream line per scene: {}",
+            run.stdout
+        );
+        assert_eq!(want.len(), scenes.len(), "one fit line per scene");
+        for (g, w) in got.iter().zip(&want) {
+            assert_eq!(g["input"], w["input"]);
+            let label = format!("depth {options:?} {}", w["input"]);
+            assert_same(&label, g, w);
+            eprintln!(
+                "qemu_e2e: ok  {label}: state {} normal {} ({} masked pixels, {} B per pixel)",
+                g["state"], g["normal"], g["points"]["input"], g["link"]["bytes_per_masked_pixel"]
+            );
+        }
+        record(
+            &got,
+            if options.is_empty() {
+                "depth"
+            } else {
+                "depth, paper 2 mm open"
+            },
+        );
+    }
+
+    // Clouds (`--prefer cloud` picks each scene's cloud.ply).
+    let mut args = vec![
+        "stream",
+        "--port",
+        &qemu.pty,
+        "--json",
+        "--timeout-ms",
+        STREAM_TIMEOUT_MS,
+        "--capacity",
+        CELLS,
+        "--prefer",
+        "cloud",
+    ];
+    args.extend(scene_args.iter().map(String::as_str));
+    let run = mouthpose(&args);
+    assert!(
+        run.status.code() == Some(0) || run.status.code() == Some(3),
+        "stream --prefer cloud failed ({}): {}\nfirmware log:\n{}",
+        run.status,
+        run.stderr,
+        qemu.log_text()
+    );
+    let got = json_lines(&run, "stream");
+    assert_eq!(
+        got.len(),
+        scenes.len(),
+        "one stream line per scene: {}",
+        run.stdout
+    );
+    let wire: Vec<String> = scenes
+        .iter()
+        .map(|s| wire_cloud(s, &scratch.0).display().to_string())
+        .collect();
+    let mut fit_args = vec!["fit", "--json", "--capacity", CELLS];
+    fit_args.extend(wire.iter().map(String::as_str));
+    let want = json_lines(&mouthpose(&fit_args), "fit (wire clouds)");
+    let mut fit_args = vec!["fit", "--json", "--capacity", CELLS, "--prefer", "cloud"];
+    fit_args.extend(scene_args.iter().map(String::as_str));
+    let file = json_lines(&mouthpose(&fit_args), "fit (cloud.ply)");
+    for ((g, w), f) in got.iter().zip(&want).zip(&file) {
+        let label = format!("cloud {}", g["input"]);
+        assert_same(&label, g, w);
+        let vs_file = if f["ok"] == true && g["ok"] == true {
+            format!(
+                "fit on cloud.ply itself: state {}, normal {:.3} deg away",
+                f["state"],
+                angle_deg(vec3(g, "normal"), vec3(f, "normal"))
+            )
+        } else {
+            format!("fit on cloud.ply itself: ok={}", f["ok"])
+        };
+        eprintln!(
+            "qemu_e2e: ok  {label}: state {} normal {} ({} points); {vs_file}",
+            g["state"], g["normal"], g["points"]["input"]
+        );
+    }
+    record(&got, "cloud");
+
+    // What each frame cost the firmware.
+    let costs = qemu.frame_costs();
+    let log = qemu.log_text();
+    assert!(
+        log.contains("selftest: PASS"),
+        "the boot self-test did not pass:\n{log}"
+    );
+    for bad in ["RX lost bytes", "panic", "HardFault", "ERROR"] {
+        assert!(!log.contains(bad), "`{bad}` in the firmware log:\n{log}");
+    }
+    assert_eq!(
+        costs.len(),
+        streamed.len(),
+        "one `serve: frame` line per streamed frame:\n{log}"
+    );
+    eprintln!(
+        "\nqemu_e2e: what each frame cost the firmware (QEMU, -icount shift=0: instructions)"
+    );
+    eprintln!(
+        "{:<44} {:>7} {:>8} {:>6} {:>12} {:>12} {:>7}",
+        "input", "points", "bytes in", "B/pt", "instructions", "of which end", "stack"
+    );
+    for (s, c) in streamed.iter().zip(&costs) {
+        eprintln!(
+            "{:<44} {:>7} {:>8} {:>6.3} {:>12} {:>12} {:>7}",
+            s.label,
+            s.points,
+            c.bytes_in,
+            s.wire_bytes_per_point,
+            c.instructions,
+            c.last_call,
+            c.stack_used
+        );
+        assert!(c.seq > 0 && c.instructions >= c.last_call);
+    }
+    drop(qemu);
+    eprintln!(
+        "qemu_e2e: {} frames through the firmware in {:.1} s",
+        streamed.len(),
+        t_start.elapsed().as_secs_f64()
+    );
+}
