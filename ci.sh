@@ -7,6 +7,7 @@
 #   ./ci.sh mcu      build the kernel for thumbv7em-none-eabihf, no features and each feature
 #   ./ci.sh unit     cargo test for the whole workspace
 #   ./ci.sh demo     the README demo: mouthpose fit on the bundled samples
+#   ./ci.sh firmware the STM32F405 firmware under QEMU: tools, build, qemu-selftest.sh, end to end
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -45,6 +46,38 @@ unit() {
     cargo test --workspace --release --locked
 }
 
+# ---- firmware: firmware-example/ under QEMU (netduinoplus2) ---------------------------------
+# Installs qemu-system-arm (apt-get) and defmt-print (cargo install) if missing, builds the
+# firmware, runs firmware-example/qemu-selftest.sh (boot self-test, bench, fault, panic,
+# Hello -> Info on the pty) and scripts/qemu-e2e.sh (host-bridge/tests/qemu_e2e.rs: `mouthpose
+# stream` to the firmware equals `mouthpose fit --capacity 4096`). Every step is under
+# `timeout`; about 2 minutes on a warm cache (a first `cargo install defmt-print` adds ~3).
+firmware() {
+    log "firmware: tools (qemu-system-arm, defmt-print)"
+    if ! command -v qemu-system-arm >/dev/null 2>&1; then
+        local sudo=""
+        [ "$(id -u)" -eq 0 ] || sudo=sudo
+        timeout 600 $sudo apt-get update
+        DEBIAN_FRONTEND=noninteractive timeout 600 $sudo apt-get install -y --no-install-recommends qemu-system-arm
+    fi
+    qemu-system-arm --version | head -n 1
+    if ! command -v defmt-print >/dev/null 2>&1 && [ ! -x "${CARGO_HOME:-$HOME/.cargo}/bin/defmt-print" ]; then
+        timeout 900 cargo install defmt-print --locked
+    fi
+    log "firmware: clippy and build (firmware-example/, $MCU_TARGET)"
+    (
+        cd firmware-example
+        timeout 300 cargo fmt -- --check
+        timeout 900 cargo clippy --release --locked -- -D warnings
+        timeout 900 cargo build --release --locked
+    )
+    log "firmware: qemu-selftest.sh"
+    timeout 600 firmware-example/qemu-selftest.sh
+    log "firmware: QEMU end to end (scripts/qemu-e2e.sh)"
+    timeout 1500 scripts/qemu-e2e.sh
+}
+# ---- end firmware ----------------------------------------------------------------------------
+
 demo() {
     log "demo: mouthpose fit samples/*"
     cargo run --release --locked -p mouthpose -- fit samples/*/
@@ -56,6 +89,7 @@ case "${1:-test}" in
     mcu) setup; mcu ;;
     unit) unit ;;
     demo) demo ;;
-    test) setup; check; mcu; unit; demo ;;
-    *) echo "usage: $0 [test|setup|check|mcu|unit|demo]" >&2; exit 2 ;;
+    firmware) setup; firmware ;;
+    test) setup; check; mcu; unit; firmware; demo ;;
+    *) echo "usage: $0 [test|setup|check|mcu|unit|demo|firmware]" >&2; exit 2 ;;
 esac

@@ -25,6 +25,8 @@
 //! a silent pass. The firmware: `MOUTHPOSE_FIRMWARE_ELF=path` uses that ELF (it must exist);
 //! otherwise the test runs `cargo build --release --locked` in `firmware-example/` itself
 //! (bounded by [`BUILD_LIMIT`]; a no-op when `ci.sh` or the script has built it already).
+//! For an ELF with another grid (`MOUTHPOSE_FW_GRID_CELLS=2048 cargo build --release`), set
+//! `MOUTHPOSE_E2E_CELLS=2048` too: both sides then use that capacity.
 //!
 //! # Nothing hangs
 //! QEMU runs under `timeout` ([`QEMU_LIMIT`]) in its own process group, which [`Qemu`]'s
@@ -59,8 +61,11 @@ use serde_json::Value;
 const BIN: &str = env!("CARGO_BIN_EXE_mouthpose");
 const FIRMWARE_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware-example");
 const ELF_IN_TARGET: &str = "thumbv7em-none-eabihf/release/mouthpose-firmware-example";
-/// The firmware's grid (its default build) and `fit --capacity`.
-const CELLS: &str = "4096";
+/// The firmware's grid (its default build) and `fit --capacity`; `MOUTHPOSE_E2E_CELLS`
+/// overrides it for an ELF built with another `MOUTHPOSE_FW_GRID_CELLS`.
+fn cells() -> String {
+    std::env::var("MOUTHPOSE_E2E_CELLS").unwrap_or_else(|_| "4096".into())
+}
 
 /// Building the firmware from scratch (dependencies included) on 2 cores takes about a minute.
 const BUILD_LIMIT: Duration = Duration::from_secs(900);
@@ -615,6 +620,8 @@ fn assert_same(label: &str, got: &Value, want: &Value) {
 struct Streamed {
     label: String,
     points: u64,
+    /// Occupied voxels (`None`: the kernel's answer was an error).
+    voxels: Option<u64>,
     wire_bytes_per_point: f64,
 }
 
@@ -626,6 +633,8 @@ fn firmware_under_qemu_answers_like_fit() {
     let elf = firmware_elf();
     let scenes = synth_scenes(&scratch.0);
     let scene_args: Vec<String> = scenes.iter().map(|p| p.display().to_string()).collect();
+    let cells = cells();
+    let cells = cells.as_str();
     let qemu = Qemu::boot(&elf, scratch.0.join("firmware.log"));
     eprintln!(
         "qemu_e2e: firmware {} serving on {} (booted in {:.1} s)",
@@ -644,6 +653,7 @@ fn firmware_under_qemu_answers_like_fit() {
             streamed.push(Streamed {
                 label,
                 points: v["points"]["input"].as_u64().unwrap_or(0),
+                voxels: v["points"]["voxels"].as_u64(),
                 wire_bytes_per_point: v["link"]["bytes_per_masked_pixel"].as_f64().unwrap_or(0.0),
             });
         }
@@ -662,7 +672,7 @@ fn firmware_under_qemu_answers_like_fit() {
             "--timeout-ms",
             STREAM_TIMEOUT_MS,
             "--capacity",
-            CELLS,
+            cells,
             "--prefer",
             "depth",
         ];
@@ -677,7 +687,7 @@ fn firmware_under_qemu_answers_like_fit() {
             qemu.log_text()
         );
         let got = json_lines(&run, "stream");
-        let mut fit_args = vec!["fit", "--json", "--capacity", CELLS, "--prefer", "depth"];
+        let mut fit_args = vec!["fit", "--json", "--capacity", cells, "--prefer", "depth"];
         fit_args.extend_from_slice(options);
         fit_args.extend(scene_args.iter().map(String::as_str));
         let want = json_lines(&mouthpose(&fit_args), "fit");
@@ -716,7 +726,7 @@ fn firmware_under_qemu_answers_like_fit() {
         "--timeout-ms",
         STREAM_TIMEOUT_MS,
         "--capacity",
-        CELLS,
+        cells,
         "--prefer",
         "cloud",
     ];
@@ -740,10 +750,10 @@ fn firmware_under_qemu_answers_like_fit() {
         .iter()
         .map(|s| wire_cloud(s, &scratch.0).display().to_string())
         .collect();
-    let mut fit_args = vec!["fit", "--json", "--capacity", CELLS];
+    let mut fit_args = vec!["fit", "--json", "--capacity", cells];
     fit_args.extend(wire.iter().map(String::as_str));
     let want = json_lines(&mouthpose(&fit_args), "fit (wire clouds)");
-    let mut fit_args = vec!["fit", "--json", "--capacity", CELLS, "--prefer", "cloud"];
+    let mut fit_args = vec!["fit", "--json", "--capacity", cells, "--prefer", "cloud"];
     fit_args.extend(scene_args.iter().map(String::as_str));
     let file = json_lines(&mouthpose(&fit_args), "fit (cloud.ply)");
     for ((g, w), f) in got.iter().zip(&want).zip(&file) {
@@ -768,12 +778,26 @@ fn firmware_under_qemu_answers_like_fit() {
     // What each frame cost the firmware.
     let costs = qemu.frame_costs();
     let log = qemu.log_text();
-    assert!(
-        log.contains("selftest: PASS"),
-        "the boot self-test did not pass:\n{log}"
-    );
+    // The boot self-test's 3,000-point frame needs about 2,200 cells: a smaller grid fails it
+    // (CapacityExceeded, then the firmware serves anyway), which is expected there.
+    let small_grid_selftest = "ERROR selftest: FAIL kernel error CapacityExceeded";
+    let log_checked = if cells == "4096" {
+        assert!(
+            log.contains("selftest: PASS"),
+            "the boot self-test did not pass:\n{log}"
+        );
+        log.clone()
+    } else {
+        log.lines()
+            .filter(|l| !l.starts_with(small_grid_selftest))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
     for bad in ["RX lost bytes", "panic", "HardFault", "ERROR"] {
-        assert!(!log.contains(bad), "`{bad}` in the firmware log:\n{log}");
+        assert!(
+            !log_checked.contains(bad),
+            "`{bad}` in the firmware log:\n{log}"
+        );
     }
     assert_eq!(
         costs.len(),
@@ -784,14 +808,16 @@ fn firmware_under_qemu_answers_like_fit() {
         "\nqemu_e2e: what each frame cost the firmware (QEMU, -icount shift=0: instructions)"
     );
     eprintln!(
-        "{:<44} {:>7} {:>8} {:>6} {:>12} {:>12} {:>7}",
-        "input", "points", "bytes in", "B/pt", "instructions", "of which end", "stack"
+        "{:<44} {:>7} {:>7} {:>8} {:>6} {:>12} {:>12} {:>7}",
+        "input", "points", "voxels", "bytes in", "B/pt", "instructions", "of which end", "stack"
     );
     for (s, c) in streamed.iter().zip(&costs) {
         eprintln!(
-            "{:<44} {:>7} {:>8} {:>6.3} {:>12} {:>12} {:>7}",
+            "{:<44} {:>7} {:>7} {:>8} {:>6.3} {:>12} {:>12} {:>7}",
             s.label,
             s.points,
+            s.voxels
+                .map_or_else(|| "error".to_string(), |v| v.to_string()),
             c.bytes_in,
             s.wire_bytes_per_point,
             c.instructions,

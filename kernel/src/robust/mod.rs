@@ -33,6 +33,9 @@ use gate::DepthGate;
 
 /// Points this far behind the lip surface are oral cavity, mm.
 const CAVITY_MM: f32 = BEHIND_MM + 0.5;
+/// Score factor of an estimate with an occluder in front of the lips (takes it below
+/// [`Quality::LOW`]).
+const OCCLUDED_SCORE_FACTOR: f32 = 0.45;
 /// Inner-contour and outer-border normals further apart than this are inconsistent (10°).
 const INNER_OUTER_MAX_RAD: f32 = 0.1745;
 /// Behind-the-surface limits of the successive lip-surface refits, mm.
@@ -574,6 +577,11 @@ fn open_estimate(
     }
     let mut score = ((coverage - 0.3) / 0.5).clamp(0.0, 1.0)
         * (1.5 - 0.5 * rms.max(plane_metrics.rmse_mm)).clamp(0.2, 1.0);
+    if flags & QualityFlags::OCCLUDER != 0 {
+        // Measured: with a spoon in front of the lips the posture is often far off (README,
+        // "Accuracy"); until it is not, an occluded estimate is a low-quality one.
+        score *= OCCLUDED_SCORE_FACTOR;
+    }
     if flags & QualityFlags::FEW_POINTS != 0 {
         score *= 0.5;
     }
@@ -707,6 +715,11 @@ fn closed_estimate(
         * ((coverage - 0.3) / 0.5).clamp(0.2, 1.0);
     if line.is_none() {
         score *= 0.5;
+    }
+    if flags & QualityFlags::OCCLUDER != 0 {
+        // Measured: with a spoon in front of the lips the posture is often far off (README,
+        // "Accuracy"); until it is not, an occluded estimate is a low-quality one.
+        score *= OCCLUDED_SCORE_FACTOR;
     }
     if flags & QualityFlags::FEW_POINTS != 0 {
         score *= 0.5;
