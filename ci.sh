@@ -2,12 +2,12 @@
 # mouthpose CI / developer script. One entry point, subcommands like smoltcp's ci.sh.
 #
 #   ./ci.sh test     everything CI runs: setup, format, lints, MCU builds, all tests
-#   ./ci.sh setup    install what the tests need (rustup targets, rustfmt/clippy)
+#   ./ci.sh setup    install what the tests need (rustup target, rustfmt/clippy, QEMU, defmt-print)
 #   ./ci.sh check    cargo fmt --check and clippy -D warnings (host and thumbv7em)
 #   ./ci.sh mcu      build the kernel for thumbv7em-none-eabihf, no features and each feature
-#   ./ci.sh unit     cargo test for the whole workspace
+#   ./ci.sh unit     cargo test for the whole workspace (includes the QEMU end-to-end test)
 #   ./ci.sh demo     the README demo: mouthpose fit on the bundled samples
-#   ./ci.sh firmware the STM32F405 firmware under QEMU: tools, build, qemu-selftest.sh, end to end
+#   ./ci.sh firmware the STM32F405 firmware: fmt, clippy, build, qemu-selftest.sh under QEMU
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -22,6 +22,7 @@ setup() {
     if ! rustup target list --installed | grep -qx "$MCU_TARGET"; then
         rustup target add "$MCU_TARGET"
     fi
+    tools
 }
 
 check() {
@@ -52,8 +53,8 @@ unit() {
 # Hello -> Info on the pty) and scripts/qemu-e2e.sh (host-bridge/tests/qemu_e2e.rs: `mouthpose
 # stream` to the firmware equals `mouthpose fit --capacity 4096`). Every step is under
 # `timeout`; about 2 minutes on a warm cache (a first `cargo install defmt-print` adds ~3).
-firmware() {
-    log "firmware: tools (qemu-system-arm, defmt-print)"
+tools() {
+    log "setup: firmware tools (qemu-system-arm, defmt-print)"
     if ! command -v qemu-system-arm >/dev/null 2>&1; then
         local sudo=""
         [ "$(id -u)" -eq 0 ] || sudo=sudo
@@ -64,6 +65,9 @@ firmware() {
     if ! command -v defmt-print >/dev/null 2>&1 && [ ! -x "${CARGO_HOME:-$HOME/.cargo}/bin/defmt-print" ]; then
         timeout 900 cargo install defmt-print --locked
     fi
+}
+
+firmware() {
     log "firmware: clippy and build (firmware-example/, $MCU_TARGET)"
     (
         cd firmware-example
@@ -73,8 +77,8 @@ firmware() {
     )
     log "firmware: qemu-selftest.sh"
     timeout 600 firmware-example/qemu-selftest.sh
-    log "firmware: QEMU end to end (scripts/qemu-e2e.sh)"
-    timeout 1500 scripts/qemu-e2e.sh
+    # The QEMU end-to-end test (host-bridge/tests/qemu_e2e.rs) runs in `unit` with every other
+    # test; scripts/qemu-e2e.sh runs it alone.
 }
 # ---- end firmware ----------------------------------------------------------------------------
 

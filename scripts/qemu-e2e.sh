@@ -59,6 +59,6 @@ if command -v llvm-size >/dev/null 2>&1; then
     llvm-size -B "$ELF" | sed 's/^/    /'
 fi
 
-echo "==> qemu-e2e: cargo test --release -p mouthpose --test qemu_e2e -- --ignored --nocapture"
+echo "==> qemu-e2e: cargo test --release -p mouthpose --test qemu_e2e -- --nocapture"
 MOUTHPOSE_FIRMWARE_ELF=$ELF timeout -k 10 "${E2E_TEST_TIMEOUT:-1200}" \
-    cargo test --release --locked -p mouthpose --test qemu_e2e -- --ignored --nocapture
+    cargo test --release --locked -p mouthpose --test qemu_e2e -- --nocapture

@@ -13,12 +13,12 @@
 //! # Running it
 //! The test needs `qemu-system-arm` (Debian: `apt-get install -y qemu-system-arm`),
 //! `defmt-print` (`cargo install defmt-print --locked`; on `PATH`, in `~/.cargo/bin`, or
-//! `DEFMT_PRINT`), `timeout` and `stdbuf` (coreutils), and the firmware ELF. It is
-//! `#[ignore]`d so that a plain `cargo test --workspace` does not need QEMU; `ci.sh` (function
-//! `firmware`) and `scripts/qemu-e2e.sh` run it with `--ignored`:
+//! `DEFMT_PRINT`), `timeout` and `stdbuf` (coreutils), and the firmware ELF. It runs with
+//! every other test (`cargo test --workspace`); `./ci.sh setup` installs the tools, and
+//! `scripts/qemu-e2e.sh` runs it alone:
 //!
 //! ```sh
-//! cargo test --release -p mouthpose --test qemu_e2e -- --ignored --nocapture
+//! cargo test --release -p mouthpose --test qemu_e2e -- --nocapture
 //! ```
 //!
 //! When it runs, anything missing is a loud failure with the command that installs it, never
@@ -626,7 +626,6 @@ struct Streamed {
 }
 
 #[test]
-#[ignore = "needs qemu-system-arm, defmt-print and the thumbv7em firmware: run by `./ci.sh firmware` and scripts/qemu-e2e.sh (`-- --ignored`)"]
 fn firmware_under_qemu_answers_like_fit() {
     let t_start = Instant::now();
     let scratch = Scratch::new();
