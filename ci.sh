@@ -42,9 +42,19 @@ mcu() {
     done
 }
 
+UNIT_LOG=target/ci-unit.log
+
 unit() {
     log "unit: cargo test (workspace, release: the property tests run many fits)"
-    cargo test --workspace --release --locked
+    mkdir -p target
+    cargo test --workspace --release --locked 2>&1 | tee "$UNIT_LOG"
+}
+
+# The totals of every `test result:` line of the unit run, as one plain closing line.
+summary() {
+    [ -f "$UNIT_LOG" ] || return 0
+    awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i) ~ /^passed;?$/) p += $(i-1); if ($(i) ~ /^failed;?$/) f += $(i-1) } }
+         END { printf "\nci: %d passed, %d failed\n", p, f }' "$UNIT_LOG"
 }
 
 # ---- firmware: firmware-example/ under QEMU (netduinoplus2) ---------------------------------
@@ -91,9 +101,9 @@ case "${1:-test}" in
     setup) setup ;;
     check) setup; check ;;
     mcu) setup; mcu ;;
-    unit) unit ;;
+    unit) unit; summary ;;
     demo) demo ;;
     firmware) setup; firmware ;;
-    test) setup; check; mcu; unit; firmware; demo ;;
+    test) setup; check; mcu; unit; firmware; demo; summary ;;
     *) echo "usage: $0 [test|setup|check|mcu|unit|demo|firmware]" >&2; exit 2 ;;
 esac
