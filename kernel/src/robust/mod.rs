@@ -36,8 +36,13 @@ const CAVITY_MM: f32 = BEHIND_MM + 0.5;
 /// Score factor of an estimate with an occluder in front of the lips (takes it below
 /// [`Quality::LOW`]).
 const OCCLUDED_SCORE_FACTOR: f32 = 0.45;
-/// Inner-contour and outer-border normals further apart than this are inconsistent (10°).
-const INNER_OUTER_MAX_RAD: f32 = 0.1745;
+/// Score factor of an inconsistent estimate (takes it below [`Quality::LOW`]).
+const INCONSISTENT_SCORE_FACTOR: f32 = 0.45;
+/// Cavity fraction above which a closed-mouth estimate is inconsistent (clean closed mouths
+/// measured up to 0.14: the groove and the stereo shadow).
+const CLOSED_MAX_CAVITY_FRACTION: f32 = 0.2;
+/// Inner-contour and outer-border normals further apart than this are inconsistent (14°).
+const INNER_OUTER_MAX_RAD: f32 = 0.2443;
 /// Behind-the-surface limits of the successive lip-surface refits, mm.
 const SURFACE_BEHIND_SCHEDULE_MM: [f32; 4] = [3.0, 2.0, 1.5, 1.5];
 /// Iteration cap of the geometric ellipse/circle refinements.
@@ -586,7 +591,7 @@ fn open_estimate(
         score *= 0.5;
     }
     if flags & QualityFlags::INCONSISTENT != 0 {
-        score *= 0.5;
+        score *= INCONSISTENT_SCORE_FACTOR;
     }
     if flags & QualityFlags::STATE_MISMATCH != 0 {
         score *= 0.8;
@@ -706,6 +711,12 @@ fn closed_estimate(
     if balance < 0.4 {
         flags |= QualityFlags::ONE_SIDED;
     }
+    // Lips that are together hide the cavity: a "closed" mouth with much behind its lip surface
+    // is either an opening that was not traced, or the lips were not what was fitted (a spoon
+    // in front took the surface).
+    if a.cavity_fraction() > CLOSED_MAX_CAVITY_FRACTION {
+        flags |= QualityFlags::INCONSISTENT;
+    }
     let m = a.surface_metrics;
     if m.rmse_mm > 1.5 {
         flags |= QualityFlags::HIGH_RESIDUAL;
@@ -715,6 +726,9 @@ fn closed_estimate(
         * ((coverage - 0.3) / 0.5).clamp(0.2, 1.0);
     if line.is_none() {
         score *= 0.5;
+    }
+    if flags & QualityFlags::INCONSISTENT != 0 {
+        score *= INCONSISTENT_SCORE_FACTOR;
     }
     if flags & QualityFlags::OCCLUDER != 0 {
         // Measured: with a spoon in front of the lips the posture is often far off (README,
