@@ -6,7 +6,7 @@ use anyhow::{bail, Context};
 use mouthpose_kernel::voxel::{Anchor, VoxelGrid};
 
 use super::options::AnchorArg;
-use crate::input::{Input, InputSpec, Prefer};
+use crate::input::{InputSpec, Prefer};
 use crate::io::{self, PlyFormat};
 use crate::run;
 
@@ -39,22 +39,8 @@ pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
     }
     let spec = InputSpec::resolve(&args.input, Prefer::Cloud)?;
     let input = spec.load()?;
-    let points: Vec<[f32; 3]> = match &input {
-        Input::Cloud(p) => p.clone(),
-        Input::Depth { .. } => {
-            // Deproject through the kernel with down-sampling off, then grid it like a cloud.
-            let mut est = mouthpose_kernel::Estimator::from_storage(run::storage_for(&input, None));
-            let cfg = mouthpose_kernel::Config {
-                voxel_mm: 0.0,
-                ..Default::default()
-            };
-            est.begin(&cfg)?;
-            run::feed(&mut est, &input)?;
-            let mut g = est.grid().clone();
-            g.finalize();
-            g.points().collect()
-        }
-    };
+    // A depth frame is deprojected through the kernel with down-sampling off.
+    let points = run::points_of(&input, &mouthpose_kernel::Config::default());
     let anchor = match args.anchor {
         AnchorArg::World => Anchor::World,
         AnchorArg::Open3d => Anchor::Open3d {
