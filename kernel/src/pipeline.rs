@@ -154,13 +154,18 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             surface: 0,
             inliers: 0,
         };
-        let cells = self.grid.finalize();
+        let voxel_on = self.grid.voxel_mm() > 0.0;
+        let cells = self.grid.finalize_mut();
         let counts = PointCounts {
             voxels: cells.len() as u32,
             ..counts
         };
         match self.config.mode {
-            Mode::Robust => robust::estimate(cells, self.config.state, counts, contour_sink),
+            Mode::Robust => {
+                // Occluders (a spoon) go to the end of the cloud, out of the estimate's slice.
+                let kept = robust::components::drop_occluders(cells, voxel_on);
+                robust::estimate(&cells[..kept], self.config.state, counts, contour_sink)
+            }
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
         }
     }

@@ -334,6 +334,13 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
         &self.cells.as_ref()[..self.len]
     }
 
+    /// [`VoxelGrid::finalize`], handing out the cells mutably (the estimator reorders them).
+    pub(crate) fn finalize_mut(&mut self) -> &mut [Voxel] {
+        self.finalize();
+        let len = self.len;
+        &mut self.cells.as_mut()[..len]
+    }
+
     /// The finished cloud's points (centroids, mm); empty before [`VoxelGrid::finalize`].
     pub fn points(&self) -> impl ExactSizeIterator<Item = [f32; 3]> + Clone + '_ {
         let cells: &[Voxel] = if self.finalized {

@@ -16,6 +16,7 @@
 //! Every stage is bounded: fixed bin counts, fixed iteration caps, a few passes over the cloud.
 
 pub(crate) mod closed;
+pub(crate) mod components;
 pub(crate) mod contour;
 pub(crate) mod gate;
 

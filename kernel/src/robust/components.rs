@@ -1,0 +1,276 @@
+//! Occluder removal by connectivity: a spoon held in front of the mouth is a separate surface,
+//! 3-20 mm in front of the lips, and after voxel down-sampling no chain of neighbouring voxels
+//! links it to the face except through isolated flying pixels.
+//!
+//! Voxels are linked to their 26 neighbours when both are *core* voxels (at least
+//! [`CORE_NEIGHBOURS`] occupied neighbours: flying pixels and sparse noise are not), by
+//! union-find over the key-sorted cells; a non-core voxel joins a core neighbour's component
+//! without linking two. The largest component is the face; every other
+//! component of at least [`MIN_OCCLUDER_VOXELS`] voxels (and an eighth of the face's) whose centroid lies [`MIN_FRONT_MM`] in
+//! front of the face component's plane is an occluder and is moved to the end of the cloud, out of the
+//! slice the estimate works on. Components behind the face (the oral cavity seen through an
+//! opening) stay.
+//!
+//! Bounded: at most [`MAX_CELLS`] voxels (larger clouds are left as they are), 13 binary
+//! searches per voxel. Stack: `MAX_CELLS * 3.125` bytes (12.5 KiB: the union-find array, the
+//! neighbour counts and a bit set) plus a table of [`MAX_CANDIDATES`] components.
+
+use crate::fit::plane;
+use crate::voxel::Voxel;
+
+/// Largest cloud (in voxels) the split runs on: the firmware's grid capacity.
+pub(crate) const MAX_CELLS: usize = 4096;
+/// Components (besides the face) examined as occluders at most: the largest ones found first.
+pub(crate) const MAX_CANDIDATES: usize = 32;
+/// Occupied neighbours (of 26) that make a voxel a core voxel.
+const CORE_NEIGHBOURS: u32 = 5;
+/// A component in front of the face must hold this many voxels to count as an occluder.
+const MIN_OCCLUDER_VOXELS: u32 = 30;
+/// ... and at least an eighth of the face component's; and its centroid must lie this far in
+/// front of the face component's plane, mm.
+const MIN_FRONT_MM: f32 = 6.0;
+/// The face component must spread at least this much (second covariance eigenvalue, mm²) for
+/// its plane to count.
+const MIN_FACE_SPREAD_MM2: f32 = 16.0;
+
+/// Half of the 26-neighbourhood (the other half is found from the other side).
+const FORWARD: [[i16; 3]; 13] = [
+    [0, 0, 1],
+    [0, 1, -1],
+    [0, 1, 0],
+    [0, 1, 1],
+    [1, -1, -1],
+    [1, -1, 0],
+    [1, -1, 1],
+    [1, 0, -1],
+    [1, 0, 0],
+    [1, 0, 1],
+    [1, 1, -1],
+    [1, 1, 0],
+    [1, 1, 1],
+];
+
+/// Union-find over at most [`MAX_CELLS`] voxels: `parent[i] >= 0` links to a parent, a negative
+/// value marks a root and holds minus the component's size.
+struct Components<'a> {
+    parent: &'a mut [i16],
+}
+
+impl Components<'_> {
+    /// The root of `i`, halving the path. Each step moves up the tree, so at most `len` steps.
+    fn find(&mut self, mut i: usize) -> usize {
+        for _ in 0..self.parent.len() {
+            let Ok(p) = usize::try_from(self.parent[i]) else {
+                return i;
+            };
+            if let Ok(gp) = usize::try_from(self.parent[p]) {
+                self.parent[i] = gp as i16;
+            }
+            i = p;
+        }
+        i
+    }
+    /// The root of `i` without changing the tree.
+    fn root(&self, mut i: usize) -> usize {
+        for _ in 0..self.parent.len() {
+            match usize::try_from(self.parent[i]) {
+                Ok(p) => i = p,
+                Err(_) => return i,
+            }
+        }
+        i
+    }
+    fn size(&self, root: usize) -> u32 {
+        u32::from(self.parent[root].unsigned_abs())
+    }
+    /// Union by size.
+    fn union(&mut self, a: usize, b: usize) {
+        let (mut ra, mut rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return;
+        }
+        if self.size(ra) < self.size(rb) {
+            core::mem::swap(&mut ra, &mut rb);
+        }
+        self.parent[ra] = self.parent[ra].saturating_add(self.parent[rb]);
+        self.parent[rb] = ra as i16;
+    }
+}
+
+fn lookup(cells: &[Voxel], key: [i16; 3]) -> Option<usize> {
+    cells.binary_search_by_key(&key, |c| c.key()).ok()
+}
+
+fn neighbour(key: [i16; 3], d: [i16; 3]) -> Option<[i16; 3]> {
+    Some([
+        key[0].checked_add(d[0])?,
+        key[1].checked_add(d[1])?,
+        key[2].checked_add(d[2])?,
+    ])
+}
+
+/// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
+/// them (the face and everything behind it). `cells` must be sorted by key (as
+/// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
+/// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
+pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
+    let n = cells.len();
+    if !voxel_on || n == 0 || n > MAX_CELLS {
+        return n;
+    }
+    // Occupied neighbours of every voxel (saturating at 255; 26 at most).
+    let mut count = [0u8; MAX_CELLS];
+    for i in 0..n {
+        let key = cells[i].key();
+        for d in FORWARD {
+            if let Some(j) = neighbour(key, d).and_then(|k| lookup(cells, k)) {
+                count[i] = count[i].saturating_add(1);
+                count[j] = count[j].saturating_add(1);
+            }
+        }
+    }
+    let core = |i: usize| u32::from(count[i]) >= CORE_NEIGHBOURS;
+    let mut parent = [-1i16; MAX_CELLS];
+    let mut cc = Components {
+        parent: &mut parent[..n],
+    };
+    for i in 0..n {
+        let key = cells[i].key();
+        for d in FORWARD {
+            let Some(j) = neighbour(key, d).and_then(|k| lookup(cells, k)) else {
+                continue;
+            };
+            match (core(i), core(j)) {
+                (true, true) => cc.union(i, j),
+                // A non-core voxel (an edge, a corner, a flying pixel) joins one core
+                // neighbour's component while it is alone, so it never links two.
+                (false, true) | (true, false) => {
+                    let nc = if core(i) { j } else { i };
+                    if cc.parent[nc] == -1 {
+                        cc.union(nc, if nc == i { j } else { i });
+                    }
+                }
+                (false, false) => {}
+            }
+        }
+    }
+    let Some(face) = (0..n)
+        .filter(|&i| cc.parent[i] < 0)
+        .max_by_key(|&r| (cc.size(r), core::cmp::Reverse(r)))
+    else {
+        return n;
+    };
+    // The face component's plane: an occluder lies well in front of it (the two lips of an
+    // open mouth, which may come apart at thin corners, lie in about one plane).
+    let face_pts = (0..n)
+        .filter(|&i| cc.root(i) == face)
+        .map(|i| cells[i].centroid_mm());
+    let Ok(face_fit) = plane::fit_tls(face_pts) else {
+        return n;
+    };
+    // A strip (one lip on its own) does not define a plane to be in front of.
+    if !(face_fit.eigenvalues_mm2[1] >= MIN_FACE_SPREAD_MM2) {
+        return n;
+    }
+    let face_plane = face_fit.plane;
+    let min_size = MIN_OCCLUDER_VOXELS.max(cc.size(face) / 8);
+    // Candidate components: (root, sum of offsets in front of the face plane, mm).
+    let mut cand = [(usize::MAX, 0.0f32); MAX_CANDIDATES];
+    let mut n_cand = 0;
+    for r in 0..n {
+        if n_cand < MAX_CANDIDATES && r != face && cc.parent[r] < 0 && cc.size(r) >= min_size {
+            cand[n_cand] = (r, 0.0);
+            n_cand += 1;
+        }
+    }
+    if n_cand == 0 {
+        return n;
+    }
+    let cand = &mut cand[..n_cand];
+    for i in 0..n {
+        let r = cc.root(i);
+        if let Some(c) = cand.iter_mut().find(|c| c.0 == r) {
+            c.1 += face_plane.signed_distance_mm(cells[i].centroid_mm());
+        }
+    }
+    // Occluder voxels as a bit set (indices as they are now), then a partition that keeps the
+    // order of the remaining voxels.
+    let mut occluder = [0u32; MAX_CELLS / 32];
+    let mut any = false;
+    for i in 0..n {
+        let r = cc.root(i);
+        if cand
+            .iter()
+            .any(|c| c.0 == r && c.1 / cc.size(r) as f32 > MIN_FRONT_MM)
+        {
+            occluder[i / 32] |= 1 << (i % 32);
+            any = true;
+        }
+    }
+    if !any {
+        return n;
+    }
+    let is_set = |bits: &[u32], i: usize| bits[i / 32] & (1 << (i % 32)) != 0;
+    let mut w = 0;
+    for i in 0..n {
+        if !is_set(&occluder, i) {
+            cells.swap(w, i);
+            let bw = is_set(&occluder, w);
+            // Swap the two bits as the cells were swapped.
+            if bw {
+                occluder[i / 32] |= 1 << (i % 32);
+            } else {
+                occluder[i / 32] &= !(1 << (i % 32));
+            }
+            occluder[w / 32] &= !(1 << (w % 32));
+            w += 1;
+        }
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::voxel::{Anchor, VoxelGrid};
+
+    fn grid_of(points: impl Iterator<Item = [f32; 3]>) -> VoxelGrid<std::vec::Vec<Voxel>> {
+        let mut g = VoxelGrid::from_storage(std::vec![Voxel::EMPTY; 8192]);
+        g.reset(1.0, Anchor::World).unwrap();
+        for p in points {
+            g.push(p);
+        }
+        g
+    }
+
+    #[test]
+    fn a_plate_in_front_of_a_larger_plate_is_dropped() {
+        // Face: 40 x 40 mm at z = 300; "spoon": 15 x 15 mm at z = 290, in front of one corner.
+        let face = (0..1600).map(|i| [(i % 40) as f32 + 0.5, (i / 40) as f32 + 0.5, 300.5]);
+        let spoon = (0..225).map(|i| [(i % 15) as f32 + 0.5, (i / 15) as f32 + 0.5, 290.5]);
+        let mut g = grid_of(face.chain(spoon));
+        let cells = g.finalize().to_vec();
+        let mut cells = cells;
+        let kept = drop_occluders(&mut cells, true);
+        assert_eq!(kept, 1600);
+        assert!(cells[..kept].iter().all(|c| c.centroid_mm()[2] > 299.0));
+        assert!(cells[kept..].iter().all(|c| c.centroid_mm()[2] < 291.0));
+    }
+
+    #[test]
+    fn a_cavity_behind_the_face_stays() {
+        let face = (0..1600).map(|i| [(i % 40) as f32 + 0.5, (i / 40) as f32 + 0.5, 300.5]);
+        let cavity = (0..225).map(|i| [(i % 15) as f32 + 10.5, (i / 15) as f32 + 10.5, 320.5]);
+        let mut cells = grid_of(face.chain(cavity)).finalize().to_vec();
+        assert_eq!(drop_occluders(&mut cells, true), 1825);
+    }
+
+    #[test]
+    fn off_and_oversized_clouds_are_left_alone() {
+        let mut cells = grid_of((0..100).map(|i| [i as f32, 0.0, 300.0]))
+            .finalize()
+            .to_vec();
+        assert_eq!(drop_occluders(&mut cells, false), 100);
+        assert_eq!(drop_occluders(&mut [], true), 0);
+    }
+}
