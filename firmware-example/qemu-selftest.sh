@@ -83,9 +83,11 @@ check_bench() {
     local s1=$status
     run bench2 bench 3
     local s2=$status
-    a=$(grep -o '[0-9]* instructions/frame (TIM2' "$log_dir/bench1.log" | cut -d' ' -f1 || true)
-    b=$(grep -o '[0-9]* instructions/frame (TIM2' "$log_dir/bench2.log" | cut -d' ' -f1 || true)
-    if [ "$s1" -eq 0 ] && [ "$s2" -eq 0 ] && [ -n "$a" ] && [ "$a" = "$b" ]; then
+    # The SysTick-derived count covers every frame; TIM2's exact count only frames without a
+    # SysTick wrap (0 when every frame is longer than one 24-bit SysTick period).
+    a=$(grep -o '[0-9]* instructions/frame (SysTick' "$log_dir/bench1.log" | cut -d' ' -f1 || true)
+    b=$(grep -o '[0-9]* instructions/frame (SysTick' "$log_dir/bench2.log" | cut -d' ' -f1 || true)
+    if [ "$s1" -eq 0 ] && [ "$s2" -eq 0 ] && [ -n "$a" ] && [ "$a" -gt 0 ] && [ "$a" = "$b" ]; then
         pass "bench: $a instructions per 3,000-point frame, twice"
     else
         fail bench "exit statuses $s1/$s2, instructions/frame '$a' vs '$b'"

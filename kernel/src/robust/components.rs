@@ -113,6 +113,9 @@ fn neighbour(key: [i16; 3], d: [i16; 3]) -> Option<[i16; 3]> {
 /// them (the face and everything behind it). `cells` must be sorted by key (as
 /// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
 /// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
+// Never inlined: its 12.8 KiB frame must be gone before the estimate's own deep frames start
+// (inlined into `Estimator::finish`, the two add up and overflow a 32 KiB MCU stack).
+#[inline(never)]
 pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     let n = cells.len();
     if !voxel_on || n == 0 || n > MAX_CELLS {
