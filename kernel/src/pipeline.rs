@@ -53,7 +53,6 @@ pub struct Estimator<S> {
     grid: VoxelGrid<S>,
     config: Config,
     input: u32,
-    invalid_depth: u32,
 }
 
 impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
@@ -63,7 +62,6 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             grid: VoxelGrid::from_storage(storage),
             config: Config::default(),
             input: 0,
-            invalid_depth: 0,
         }
     }
 
@@ -74,7 +72,6 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             .map_err(Error::InvalidConfig)?;
         self.config = *config;
         self.input = 0;
-        self.invalid_depth = 0;
         Ok(())
     }
 
@@ -105,10 +102,10 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     ) -> Result<(), Error> {
         intrinsics.validate().map_err(Error::InvalidConfig)?;
         let grid = &mut self.grid;
-        let (masked, valid) = camera::deproject_row(intrinsics, row, depth, mask, |p| grid.push(p))
+        // Masked pixels are the input; the grid counts those with a measurement itself.
+        let (masked, _) = camera::deproject_row(intrinsics, row, depth, mask, |p| grid.push(p))
             .map_err(Error::InvalidConfig)?;
         self.input = self.input.saturating_add(masked);
-        self.invalid_depth = self.invalid_depth.saturating_add(masked - valid);
         Ok(())
     }
 
@@ -122,11 +119,10 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     ) -> Result<(), Error> {
         intrinsics.validate().map_err(Error::InvalidConfig)?;
         let grid = &mut self.grid;
-        let valid = camera::deproject_run(intrinsics, row, u_start, depth, |p| grid.push(p))
+        camera::deproject_run(intrinsics, row, u_start, depth, |p| grid.push(p))
             .map_err(Error::InvalidConfig)?;
         let n = depth.len() as u32;
         self.input = self.input.saturating_add(n);
-        self.invalid_depth = self.invalid_depth.saturating_add(n - valid);
         Ok(())
     }
 
@@ -178,7 +174,6 @@ impl<const N: usize> Estimator<[Voxel; N]> {
             grid: VoxelGrid::new(),
             config: DEFAULT_CONFIG,
             input: 0,
-            invalid_depth: 0,
         }
     }
 }
