@@ -33,7 +33,9 @@ const MIN_FRONT_MM: f32 = 6.0;
 /// its plane to count.
 const MIN_FACE_SPREAD_MM2: f32 = 16.0;
 
-/// Half of the 26-neighbourhood (the other half is found from the other side).
+/// Half of the 26-neighbourhood (the other half is found from the other side); the tests
+/// check the sweep against binary searches over these offsets.
+#[cfg(test)]
 const FORWARD: [[i16; 3]; 13] = [
     [0, 0, 1],
     [0, 1, -1],
@@ -97,16 +99,59 @@ impl Components<'_> {
     }
 }
 
+#[cfg(test)]
 fn lookup(cells: &[Voxel], key: [i16; 3]) -> Option<usize> {
     cells.binary_search_by_key(&key, |c| c.key()).ok()
 }
 
+#[cfg(test)]
 fn neighbour(key: [i16; 3], d: [i16; 3]) -> Option<[i16; 3]> {
     Some([
         key[0].checked_add(d[0])?,
         key[1].checked_add(d[1])?,
         key[2].checked_add(d[2])?,
     ])
+}
+
+/// Forward-neighbour rows `(di, dj)`: with `(0, 0)` for `k + 1` these cover [`FORWARD`].
+const ROWS: [[i16; 2]; 4] = [[0, 1], [1, -1], [1, 0], [1, 1]];
+
+/// Calls `f(i, j)` for every pair of 26-neighbours `i < j`-in-key-order, each pair once, in one
+/// sweep: as the voxels are visited in key order, the keys sought in each neighbouring row grow
+/// monotonically, so one pointer per row suffices (O(n) for the whole cloud, no searches).
+fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
+    let n = cells.len();
+    let mut ptr = [0usize; ROWS.len()];
+    for i in 0..n {
+        let [a, b, c] = cells[i].key();
+        // Same row, next k: the next cell if it is adjacent.
+        if i + 1 < n
+            && c.checked_add(1)
+                .is_some_and(|c1| cells[i + 1].key() == [a, b, c1])
+        {
+            f(i, i + 1);
+        }
+        for (r, [di, dj]) in ROWS.iter().enumerate() {
+            let (Some(ra), Some(rb)) = (a.checked_add(*di), b.checked_add(*dj)) else {
+                continue;
+            };
+            let lo = [ra, rb, c.saturating_sub(1)];
+            while ptr[r] < n && cells[ptr[r]].key() < lo {
+                ptr[r] += 1;
+            }
+            let mut q = ptr[r];
+            while q < n {
+                let k = cells[q].key();
+                if k[0] != ra || k[1] != rb || k[2] > c.saturating_add(1) {
+                    break;
+                }
+                if q != i {
+                    f(i, q);
+                }
+                q += 1;
+            }
+        }
+    }
 }
 
 /// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
@@ -123,40 +168,27 @@ pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     }
     // Occupied neighbours of every voxel (saturating at 255; 26 at most).
     let mut count = [0u8; MAX_CELLS];
-    for i in 0..n {
-        let key = cells[i].key();
-        for d in FORWARD {
-            if let Some(j) = neighbour(key, d).and_then(|k| lookup(cells, k)) {
-                count[i] = count[i].saturating_add(1);
-                count[j] = count[j].saturating_add(1);
-            }
-        }
-    }
+    for_each_neighbour_pair(cells, |i, j| {
+        count[i] = count[i].saturating_add(1);
+        count[j] = count[j].saturating_add(1);
+    });
     let core = |i: usize| u32::from(count[i]) >= CORE_NEIGHBOURS;
     let mut parent = [-1i16; MAX_CELLS];
     let mut cc = Components {
         parent: &mut parent[..n],
     };
-    for i in 0..n {
-        let key = cells[i].key();
-        for d in FORWARD {
-            let Some(j) = neighbour(key, d).and_then(|k| lookup(cells, k)) else {
-                continue;
-            };
-            match (core(i), core(j)) {
-                (true, true) => cc.union(i, j),
-                // A non-core voxel (an edge, a corner, a flying pixel) joins one core
-                // neighbour's component while it is alone, so it never links two.
-                (false, true) | (true, false) => {
-                    let nc = if core(i) { j } else { i };
-                    if cc.parent[nc] == -1 {
-                        cc.union(nc, if nc == i { j } else { i });
-                    }
-                }
-                (false, false) => {}
+    for_each_neighbour_pair(cells, |i, j| match (core(i), core(j)) {
+        (true, true) => cc.union(i, j),
+        // A non-core voxel (an edge, a corner, a flying pixel) joins one core neighbour's
+        // component while it is alone, so it never links two.
+        (false, true) | (true, false) => {
+            let nc = if core(i) { j } else { i };
+            if cc.parent[nc] == -1 {
+                cc.union(nc, if nc == i { j } else { i });
             }
         }
-    }
+        (false, false) => {}
+    });
     let Some(face) = (0..n)
         .filter(|&i| cc.parent[i] < 0)
         .max_by_key(|&r| (cc.size(r), core::cmp::Reverse(r)))
@@ -266,6 +298,35 @@ mod tests {
         let cavity = (0..225).map(|i| [(i % 15) as f32 + 10.5, (i / 15) as f32 + 10.5, 320.5]);
         let mut cells = grid_of(face.chain(cavity)).finalize().to_vec();
         assert_eq!(drop_occluders(&mut cells, true), 1825);
+    }
+
+    #[test]
+    fn the_sweep_finds_the_same_pairs_as_binary_searches() {
+        // A scattered cloud: random-ish voxels in a 12^3 box (deterministic LCG).
+        let mut x = 12345u32;
+        let mut pts = std::vec::Vec::new();
+        for _ in 0..600 {
+            let mut r = || {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (x >> 16) as f32 / 65536.0 * 12.0
+            };
+            pts.push([r(), r() - 6.0, r() + 300.0]);
+        }
+        let cells = grid_of(pts.into_iter()).finalize().to_vec();
+        let mut swept = std::vec::Vec::new();
+        for_each_neighbour_pair(&cells, |i, j| swept.push((i.min(j), i.max(j))));
+        let mut searched = std::vec::Vec::new();
+        for i in 0..cells.len() {
+            for d in FORWARD {
+                if let Some(j) = neighbour(cells[i].key(), d).and_then(|k| lookup(&cells, k)) {
+                    searched.push((i.min(j), i.max(j)));
+                }
+            }
+        }
+        swept.sort_unstable();
+        searched.sort_unstable();
+        assert!(!searched.is_empty());
+        assert_eq!(swept, searched);
     }
 
     #[test]
