@@ -6,9 +6,11 @@
 
 #![cfg(unix)]
 
+mod common;
+use common::Guard;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus, Stdio};
 use std::sync::mpsc::{self, Receiver};
 use std::sync::OnceLock;
 use std::thread;
@@ -23,33 +25,6 @@ use serde_json::Value;
 const BIN: &str = env!("CARGO_BIN_EXE_mouthpose");
 /// Longest any one command may take (debug builds are slow).
 const COMMAND_LIMIT: Duration = Duration::from_secs(180);
-
-/// A child process that is killed (and reaped) when dropped.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Guard {
-    /// Waits for the exit, at most `limit`; panics (after the kill in drop) past it.
-    fn wait_for(&mut self, limit: Duration, what: &str) -> ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.0.try_wait().expect("try_wait") {
-                return s;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "{what}: still running after {limit:?}"
-            );
-            thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
 
 /// Lines of a child's pipe, read on a thread.
 fn lines_of(pipe: impl Read + Send + 'static) -> Receiver<String> {

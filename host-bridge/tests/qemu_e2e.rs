@@ -45,6 +45,8 @@
 
 #![cfg(unix)]
 
+mod common;
+use common::Guard;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::process::CommandExt;
@@ -124,33 +126,6 @@ fn defmt_print() -> PathBuf {
 }
 
 // ---- bounded processes ---------------------------------------------------------------------
-
-/// A child that is killed and reaped when dropped.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Guard {
-    /// Waits for the exit, at most `limit`; panics (the drop kills it) past it.
-    fn wait_for(&mut self, limit: Duration, what: &str) -> ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.0.try_wait().expect("try_wait") {
-                return s;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "qemu_e2e: {what}: still running after {limit:?}, killed"
-            );
-            thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
 
 /// What a finished command said.
 struct Run {
