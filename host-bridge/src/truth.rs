@@ -6,26 +6,12 @@ use std::path::Path;
 use anyhow::Context;
 use mouthpose_kernel::pose::{angle_between_rad, euler_deviation_rad};
 use mouthpose_kernel::{Estimate, MouthState};
-use serde::Deserialize;
 
-/// The fields of `truth.json` the evaluation needs; others are ignored.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-pub struct Truth {
-    /// `closed`, `half_open` or `open`.
-    pub state: MouthState,
-    /// Mouth centre, camera frame, mm.
-    pub centre_mm: [f32; 3],
-    /// Outward unit normal (towards the camera).
-    pub normal: [f32; 3],
-    /// Head yaw, pitch, roll, degrees.
-    #[serde(default)]
-    pub head_ypr_deg: [f32; 3],
-    /// Mouth shape name.
-    #[serde(default)]
-    pub shape: String,
-    /// Perturbations applied (`poor_seg:dilate`, `spoon`, ...); empty for a clean scene.
-    #[serde(default)]
-    pub perturbations: Vec<String>,
+/// The one `truth.json` type: written by `synth`, read here for `fit`, `stream` and `eval`.
+pub use crate::synth::Truth;
+
+fn f3(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
 }
 
 impl Truth {
@@ -36,10 +22,14 @@ impl Truth {
         serde_json::from_str(&text)
             .with_context(|| format!("{}: not a mouthpose-truth/1 file", path.display()))
     }
+    /// The state as the kernel names it.
+    pub fn kernel_state(&self) -> MouthState {
+        self.state.into()
+    }
     /// Angle between the truth normal and the camera's line of sight to the centre, degrees.
     pub fn tilt_deg(&self) -> f32 {
-        let view = [-self.centre_mm[0], -self.centre_mm[1], -self.centre_mm[2]];
-        angle_between_rad(self.normal, view).to_degrees()
+        let c = f3(self.centre_mm);
+        angle_between_rad(f3(self.normal), [-c[0], -c[1], -c[2]]).to_degrees()
     }
     /// `clean`, `poor_seg` or `spoon` (the first perturbation's family).
     pub fn condition(&self) -> &str {
@@ -65,16 +55,12 @@ pub struct Errors {
 
 /// Errors of `estimate` against `truth`.
 pub fn errors(estimate: &Estimate, truth: &Truth) -> Errors {
-    let c = estimate.pose.centre_mm;
-    let d = [
-        c[0] - truth.centre_mm[0],
-        c[1] - truth.centre_mm[1],
-        c[2] - truth.centre_mm[2],
-    ];
+    let (c, t) = (estimate.pose.centre_mm, f3(truth.centre_mm));
+    let d = [c[0] - t[0], c[1] - t[1], c[2] - t[2]];
     Errors {
-        angle_deg: angle_between_rad(estimate.pose.normal, truth.normal).to_degrees(),
-        euler_dev_deg: euler_deviation_rad(estimate.pose.normal, truth.normal).to_degrees(),
+        angle_deg: angle_between_rad(estimate.pose.normal, f3(truth.normal)).to_degrees(),
+        euler_dev_deg: euler_deviation_rad(estimate.pose.normal, f3(truth.normal)).to_degrees(),
         centre_mm: (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
-        state_ok: estimate.state == truth.state,
+        state_ok: estimate.state == truth.kernel_state(),
     }
 }

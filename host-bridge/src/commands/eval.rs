@@ -74,7 +74,7 @@ pub fn evaluate(
         let truth = Truth::read(&d.join(SCENE_TRUTH))?;
         let config = if given_state {
             Config {
-                state: StatePolicy::Given(truth.state),
+                state: StatePolicy::Given(truth.kernel_state()),
                 ..base
             }
         } else {
@@ -194,7 +194,7 @@ pub fn table(results: &[SceneResult], title: &str) -> String {
     for r in results {
         groups
             .entry((
-                r.truth.state.as_str().to_string(),
+                r.truth.kernel_state().as_str().to_string(),
                 r.truth.condition().to_string(),
             ))
             .or_default()
@@ -254,9 +254,9 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> anyhow::Result<()> {
             let base = format!(
                 "{},{},{},{},{:.2}",
                 r.name,
-                r.truth.state.as_str(),
+                r.truth.kernel_state().as_str(),
                 r.truth.condition(),
-                r.truth.shape,
+                r.truth.shape.as_deref().unwrap_or(""),
                 r.truth.tilt_deg()
             );
             match &r.outcome {
