@@ -43,7 +43,7 @@ pub fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 /// Euclidean length.
 #[inline]
 pub fn norm(a: [f32; 3]) -> f32 {
-    libm::sqrtf(dot(a, a))
+    crate::math::sqrt(dot(a, a))
 }
 /// Unit vector along `a`, or `None` for a (near) zero or non-finite vector.
 #[inline]

@@ -47,6 +47,7 @@ pub mod error;
 pub mod estimate;
 pub mod fit;
 pub mod geom;
+pub mod math;
 mod paper;
 pub mod pipeline;
 pub mod pose;

@@ -106,7 +106,7 @@ pub(crate) fn estimate(
     let metrics = quadric::metrics(pts(), |p| {
         let l = conic.frame.to_local(p);
         let d = if state == MouthState::Open {
-            libm::sqrtf(l[0] * l[0] + l[1] * l[1]) - a_mm
+            crate::math::sqrt(l[0] * l[0] + l[1] * l[1]) - a_mm
         } else {
             ellipse::Ellipse2 {
                 centre_mm: [0.0, 0.0],

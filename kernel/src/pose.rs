@@ -77,7 +77,7 @@ impl Pose {
 pub fn euler_zyx_from_rotation(r: &[[f32; 3]; 3]) -> [f32; 3] {
     // cos(phi) from the first column's x and y: accurate right up to the gimbal lock, where
     // asin(-r20) is not.
-    let cos_phi = libm::hypotf(r[0][0], r[1][0]);
+    let cos_phi = crate::math::hypot(r[0][0], r[1][0]);
     let phi = libm::atan2f(-r[2][0], cos_phi);
     if cos_phi > 1.0e-6 {
         [
@@ -133,9 +133,9 @@ pub fn euler_deviation_rad(predicted: [f32; 3], actual: [f32; 3]) -> f32 {
                 let d = wrap_pi(p[k] - a[k]);
                 s += d * d;
             }
-            libm::sqrtf(s)
+            crate::math::sqrt(s)
         }
-        _ => core::f32::consts::PI * libm::sqrtf(3.0),
+        _ => core::f32::consts::PI * crate::math::sqrt(3.0),
     }
 }
 

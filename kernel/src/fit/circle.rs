@@ -49,7 +49,8 @@ impl Circle2 {
     /// positive outside, negative inside. Exact (no iteration).
     #[inline]
     pub fn signed_distance_mm(&self, p_mm: [f32; 2]) -> f32 {
-        libm::hypotf(p_mm[0] - self.centre_mm[0], p_mm[1] - self.centre_mm[1]) - self.radius_mm
+        crate::math::hypot(p_mm[0] - self.centre_mm[0], p_mm[1] - self.centre_mm[1])
+            - self.radius_mm
     }
 
     /// Orthogonal (absolute) distance from `p_mm` to the circle, millimetres:
@@ -93,7 +94,7 @@ where
     let sol = chol.solve(&atb);
     let (d, e, f) = (sol[0], sol[1], sol[2]);
     let centre = [-0.5 * d, -0.5 * e];
-    let r = libm::sqrtf(libm::fabsf(0.25 * (d * d + e * e) - f));
+    let r = crate::math::sqrt(libm::fabsf(0.25 * (d * d + e * e) - f));
     frame.circle_to_world(centre, r)
 }
 
@@ -171,7 +172,7 @@ where
             continue;
         }
         if best.is_none_or(|(e, _, _)| eta < e) {
-            best = Some((eta, [cx, cy], libm::sqrtf(r2)));
+            best = Some((eta, [cx, cy], crate::math::sqrt(r2)));
         }
     }
     let (_, centre, r) = best.ok_or(Error::Degenerate(Degeneracy::SingularSystem))?;
@@ -233,7 +234,7 @@ where
         for p in points.clone() {
             let q = frame.to_local(p);
             let (dx, dy) = (q[0] - x[0], q[1] - x[1]);
-            let dist = libm::hypotf(dx, dy);
+            let dist = crate::math::hypot(dx, dy);
             let res = dist - x[2];
             let (ux, uy) = if dist > 0.0 {
                 (dx / dist, dy / dist)
@@ -334,7 +335,7 @@ impl Frame2 {
         if !ss.is_finite() || !sxy.is_finite() {
             return Err(Error::NonFiniteInput);
         }
-        let scale_mm = libm::sqrtf(ss / n);
+        let scale_mm = crate::math::sqrt(ss / n);
         let reach = libm::fabsf(origin_mm[0])
             .max(libm::fabsf(origin_mm[1]))
             .max(1.0);
@@ -354,7 +355,7 @@ impl Frame2 {
     /// True when the points lie (within f32 rounding) on a line; see `COLLINEAR_RATIO`.
     pub(crate) fn is_collinear(&self) -> bool {
         let [xx, xy, yy] = self.cov;
-        let l_max = 0.5 * (xx + yy) + libm::hypotf(0.5 * (xx - yy), xy);
+        let l_max = 0.5 * (xx + yy) + crate::math::hypot(0.5 * (xx - yy), xy);
         let l_min = (xx * yy - xy * xy) / l_max;
         let spread_2d = l_min > COLLINEAR_RATIO * l_max;
         !spread_2d
@@ -381,7 +382,7 @@ impl Frame2 {
     /// RMS residual in millimetres from a local sum of squared residuals.
     #[inline]
     pub(crate) fn rms_mm(&self, local_cost: f32) -> f32 {
-        libm::sqrtf(local_cost / self.count as f32) * self.scale_mm
+        crate::math::sqrt(local_cost / self.count as f32) * self.scale_mm
     }
 
     /// A local circle (centre, radius) back in millimetres, checked finite and positive.

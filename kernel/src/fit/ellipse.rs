@@ -427,16 +427,16 @@ fn foot_point_local(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
         let (x, y) = (a * tx, b * ty);
         let ex = k * tx * tx * tx / a;
         let ey = -k * ty * ty * ty / b;
-        let r = libm::hypotf(x - ex, y - ey);
+        let r = crate::math::hypot(x - ex, y - ey);
         let (qx, qy) = (px - ex, py - ey);
-        let q = libm::hypotf(qx, qy);
+        let q = crate::math::hypot(qx, qy);
         let off_evolute = q > 0.0;
         if !off_evolute {
             break;
         }
         let nx = ((qx * r / q + ex) / a).clamp(0.0, 1.0);
         let ny = ((qy * r / q + ey) / b).clamp(0.0, 1.0);
-        let t = libm::hypotf(nx, ny);
+        let t = crate::math::hypot(nx, ny);
         let nonzero = t > 0.0;
         if !nonzero {
             break;
@@ -448,7 +448,7 @@ fn foot_point_local(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
     let v = libm::copysignf(b * ty, pv);
     // Gradient of u²/a² + v²/b² at the foot point.
     let (gu, gv) = (u / (a * a), v / (b * b));
-    let g = libm::hypotf(gu, gv);
+    let g = crate::math::hypot(gu, gv);
     let (nu, nv) = if g > 0.0 {
         (gu / g, gv / g)
     } else {
@@ -592,12 +592,12 @@ fn conic_to_ellipse(q: [f32; 6]) -> Result<Ellipse2, Error> {
         return Err(Error::Degenerate(Degeneracy::NotAnEllipse));
     }
     // Eigenvalues l1 >= l2 > 0 of [[a, b/2], [b/2, c]]; l2 from the determinant for accuracy.
-    let l1 = 0.5 * (a + c) + libm::hypotf(0.5 * (a - c), 0.5 * b);
+    let l1 = 0.5 * (a + c) + crate::math::hypot(0.5 * (a - c), 0.5 * b);
     let l2 = 0.25 * disc / l1;
     let e = Ellipse2 {
         centre_mm: [x0, y0],
-        semi_major_mm: libm::sqrtf(-f0 / l2),
-        semi_minor_mm: libm::sqrtf(-f0 / l1),
+        semi_major_mm: crate::math::sqrt(-f0 / l2),
+        semi_minor_mm: crate::math::sqrt(-f0 / l1),
         // Direction of the eigenvector of l2 (the major axis).
         angle_rad: 0.5 * libm::atan2f(-b, c - a),
     };

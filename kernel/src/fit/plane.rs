@@ -69,7 +69,7 @@ pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneF
             point_mm: m.mean_mm,
             normal,
         },
-        rms_mm: libm::sqrtf(vals[0].max(0.0)),
+        rms_mm: crate::math::sqrt(vals[0].max(0.0)),
         eigenvalues_mm2: vals,
         axes: vecs,
         count: m.count,

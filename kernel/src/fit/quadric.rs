@@ -91,7 +91,7 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     if n < 6 {
         return Err(Error::TooFewPoints { needed: 6, got: n });
     }
-    let s = libm::sqrtf(r2_sum / n as f32);
+    let s = crate::math::sqrt(r2_sum / n as f32);
     if !(s > 1.0e-6) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
@@ -169,7 +169,7 @@ pub fn metrics<I: Iterator<Item = [f32; 3]> + Clone>(
     }
     let nf = n as f32;
     FitMetrics {
-        rmse_mm: libm::sqrtf(ss_res / nf),
+        rmse_mm: crate::math::sqrt(ss_res / nf),
         mae_mm: abs_sum / nf,
         r2: if ss_tot > 0.0 {
             1.0 - ss_res / ss_tot

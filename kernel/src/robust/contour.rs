@@ -154,12 +154,12 @@ pub(crate) fn trace(
                 return None;
             }
             let (e1, e2) = norm.normalise(l[0], l[1]);
-            let rho = libm::sqrtf(e1 * e1 + e2 * e2);
+            let rho = crate::math::sqrt(e1 * e1 + e2 * e2);
             if !(rho <= max_rho) {
                 return None;
             }
             let (du, dv) = (l[0] - norm.centre[0], l[1] - norm.centre[1]);
-            let dist_mm = libm::sqrtf(du * du + dv * dv);
+            let dist_mm = crate::math::sqrt(du * du + dv * dv);
             let (key, dist_mm) = match side {
                 Side::Inner => (rho, dist_mm),
                 Side::Outer => (-rho, -dist_mm),

@@ -260,7 +260,7 @@ fn contour_rms(contour: &Contour, curve: &Curve) -> f32 {
     if n == 0 {
         0.0
     } else {
-        libm::sqrtf(s / n as f32)
+        crate::math::sqrt(s / n as f32)
     }
 }
 
@@ -298,7 +298,7 @@ fn contour_plane(
         if n < 8 {
             return None;
         }
-        let s = libm::sqrtf(s2 / n as f32).max(1.0e-3);
+        let s = crate::math::sqrt(s2 / n as f32).max(1.0e-3);
         let mut ata = M::zeros();
         let mut atb = V::zeros();
         for p in contour.iter() {
@@ -796,7 +796,7 @@ fn outer_ring(cells: &[Voxel], a: &Analysis) -> Option<ContourResult> {
         return Some(o);
     };
     let c = a.surface_centroid;
-    let offset = libm::hypotf(e.centre_mm[0] - c[0], e.centre_mm[1] - c[1]);
+    let offset = crate::math::hypot(e.centre_mm[0] - c[0], e.centre_mm[1] - c[1]);
     let plausible = 2 * o.contour.count() >= BINS
         && e.semi_major_mm <= OUTER_MAX_SEMI_MM
         && e.semi_minor_mm >= OUTER_MIN_SEMI_MM
