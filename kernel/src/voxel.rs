@@ -256,11 +256,14 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
         let mut rel = [0f32; 3];
         for a in 0..3 {
             // Open3D divides; so do we, for bit-compatible voxel membership.
-            let f = libm::floorf((p_mm[a] - self.origin_mm[a]) / self.voxel_mm);
-            if !(f >= f32::from(i16::MIN) && f <= f32::from(i16::MAX)) {
+            let q = (p_mm[a] - self.origin_mm[a]) / self.voxel_mm;
+            // floor(q) lies in the i16 range exactly when q does in [MIN, MAX + 1); this also
+            // rejects NaN.
+            if !(q >= f32::from(i16::MIN) && q < f32::from(i16::MAX) + 1.0) {
                 self.stats.out_of_range += 1;
                 return;
             }
+            let f = floor_in_i16_range(q);
             key[a] = f as i16;
             let corner = self.origin_mm[a] + f * self.voxel_mm;
             rel[a] = p_mm[a] - corner;
@@ -372,7 +375,18 @@ impl Voxel {
     }
 }
 
+/// `floor(q)` for `q` in `[i16::MIN, i16::MAX + 1)`: exact, and equal to
+/// `libm::floorf` there (but for the sign of a zero), without its software bit manipulation (~55 instructions on the M4F).
 #[inline]
+fn floor_in_i16_range(q: f32) -> f32 {
+    let t = q as i32 as f32; // truncation towards zero, exact for |q| < 2^23
+    if t > q {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 fn hash(key: [i16; 3]) -> usize {
     let h = (key[0] as u16 as u32).wrapping_mul(0x9E37_79B1)
         ^ (key[1] as u16 as u32).wrapping_mul(0x85EB_CA77)
@@ -501,5 +515,19 @@ mod tests {
         assert!(g.is_empty());
         g.push([1.0; 3]);
         assert_eq!(g.finalize()[0].count(), 1);
+    }
+
+    #[test]
+    fn fast_floor_equals_libm_floor_over_the_key_range() {
+        // Every integer and a spread of fractions across the whole range, both signs.
+        for i in i32::from(i16::MIN)..=i32::from(i16::MAX) {
+            for frac in [0.0f32, 1.0e-3, 0.25, 0.5, 0.999] {
+                let q = i as f32 + frac;
+                assert_eq!(floor_in_i16_range(q), libm::floorf(q), "q = {q}");
+            }
+        }
+        for q in [-0.0f32, 0.0, -1.0e-30, 1.0e-30, -32768.0, 32767.99] {
+            assert_eq!(floor_in_i16_range(q), libm::floorf(q), "q = {q}");
+        }
     }
 }
