@@ -375,8 +375,9 @@ impl Voxel {
     }
 }
 
-/// `floor(q)` for `q` in `[i16::MIN, i16::MAX + 1)`: exact, and equal to
-/// `libm::floorf` there (but for the sign of a zero), without its software bit manipulation (~55 instructions on the M4F).
+/// `floor(q)` for `q` in `[i16::MIN, i16::MAX + 1)`: exact, and equal to `libm::floorf` there
+/// (but for the sign of a zero), without its software bit manipulation (~55 instructions on
+/// the M4F).
 #[inline]
 fn floor_in_i16_range(q: f32) -> f32 {
     let t = q as i32 as f32; // truncation towards zero, exact for |q| < 2^23
