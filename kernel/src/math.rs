@@ -45,7 +45,7 @@ pub fn hypot(x: f32, y: f32) -> f32 {
     const BIG: f32 = 1.152_921_5e18; // 2^60
     const SMALL: f32 = 8.673_617e-19; // 2^-60
     let (ax, ay) = (libm::fabsf(x), libm::fabsf(y));
-    let fits = |a: f32| a == 0.0 || (a >= SMALL && a <= BIG);
+    let fits = |a: f32| a == 0.0 || (SMALL..=BIG).contains(&a);
     if fits(ax) && fits(ay) {
         sqrt(ax * ax + ay * ay)
     } else {
