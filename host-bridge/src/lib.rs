@@ -6,6 +6,7 @@
 //! - [`run`]: the kernel in-process, with timing;
 //! - [`report`]: JSON and readable output;
 //! - [`truth`]: ground truth and errors against it;
+//! - [`figure`]: PNG figures: `fit --figure` and `eval`'s plots;
 //! - [`synth`]: synthetic D405-like mouth scenes;
 //! - [`link`]: the serial link to the device (framing, timeouts, retries);
 //! - [`commands`]: `fit`, `voxel`, `eval`, `stream`, `ports`, `device-sim` (and `synth` in
@@ -13,6 +14,7 @@
 
 pub mod commands;
 pub mod export;
+pub mod figure;
 pub mod input;
 pub mod io;
 pub mod link;

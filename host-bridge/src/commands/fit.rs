@@ -26,6 +26,15 @@ pub struct FitArgs {
     /// as a coloured PLY; with several inputs, `-N` is added before the extension.
     #[arg(long, value_name = "OUT.ply")]
     pub export_ply: Option<std::path::PathBuf>,
+    /// Draw each input as a PNG: the cloud (red), the fitted quadric, ellipse or circle (blue),
+    /// the traced contour (magenta), the posture arrow (green) and, for a scene with a
+    /// truth.json, the true normal and contour (grey), in a 3-D, a front and a side view; a
+    /// failed input gets its cloud and the error. PATH ending in `/` (or an existing
+    /// directory): one `PATH/<scene or file name>.png` per input; otherwise PATH itself for one
+    /// input and `-N` before the extension for several (like --export-ply). Needs a TrueType
+    /// font (Debian: fonts-dejavu-core; or MOUTHPOSE_FONT=FILE.ttf).
+    #[arg(long, value_name = "PATH")]
+    pub figure: Option<std::path::PathBuf>,
 }
 
 /// What a run came to.
@@ -69,6 +78,13 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
     let mut outcome = Outcome { ok: 0, failed: 0 };
     let specs = specs(&args.input, args.kernel.prefer)?;
     let many = specs.len() > 1;
+    let mut figures = match &args.figure {
+        Some(p) => {
+            crate::figure::check_font()?;
+            Some(crate::figure::FigurePaths::new(p, specs.len()))
+        }
+        None => None,
+    };
     for (index, (name, spec)) in specs.into_iter().enumerate() {
         let loaded = spec.and_then(|s| Ok((s.load()?, s)));
         let (input, spec) = match loaded {
@@ -76,6 +92,13 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
             Err(e) => {
                 outcome.failed += 1;
                 let msg = format!("{e:#}");
+                if let Some(paths) = &mut figures {
+                    let fail = crate::figure::Outcome::Failed {
+                        kind: "input",
+                        message: &msg,
+                    };
+                    figure(paths.path_for(index, &name), &name, &[], &[], fail, None)?;
+                }
                 if args.json {
                     writeln!(out, "{}", report::error_json(&name, "input", &msg))?;
                 } else {
@@ -88,6 +111,26 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         let mut contour = Vec::new();
         let (result, timing) =
             run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
+        if let Some(paths) = &mut figures {
+            let message = result
+                .as_ref()
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            let fig = match &result {
+                Ok(e) => crate::figure::Outcome::Estimated(e),
+                Err(e) => crate::figure::Outcome::Failed {
+                    kind: e.kind(),
+                    message: &message,
+                },
+            };
+            let truth = spec
+                .scene_dir()
+                .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok());
+            let cloud = run::points_of(&input, &config);
+            let path = paths.path_for(index, &name);
+            figure(path, &name, &cloud, &contour, fig, truth.as_ref())?;
+        }
         match result {
             Ok(e) => {
                 outcome.ok += 1;
@@ -128,6 +171,26 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         }
     }
     Ok(outcome)
+}
+
+/// `--figure`: draws one input's figure to `path`.
+fn figure(
+    path: std::path::PathBuf,
+    name: &str,
+    cloud_mm: &[[f32; 3]],
+    contour_mm: &[[f32; 3]],
+    outcome: crate::figure::Outcome<'_>,
+    truth: Option<&Truth>,
+) -> anyhow::Result<()> {
+    let truth = truth.map(crate::figure::TruthOverlay::of);
+    let fig = crate::figure::FitFigure {
+        name,
+        cloud_mm,
+        contour_mm,
+        outcome,
+        truth: truth.as_ref(),
+    };
+    crate::figure::write_fit(&path, &fig)
 }
 
 /// `out.ply` -> `out-3.ply`.
