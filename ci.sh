@@ -64,12 +64,16 @@ summary() {
 # stream` to the firmware equals `mouthpose fit --capacity 4096`). Every step is under
 # `timeout`; about 2 minutes on a warm cache (a first `cargo install defmt-print` adds ~3).
 tools() {
-    log "setup: firmware tools (qemu-system-arm, defmt-print)"
-    if ! command -v qemu-system-arm >/dev/null 2>&1; then
+    log "setup: Debian packages (qemu-system-arm, fonts-dejavu-core) and defmt-print"
+    # qemu-system-arm: the firmware under QEMU; fonts-dejavu-core: the font `--figure` draws with.
+    local missing=()
+    command -v qemu-system-arm >/dev/null 2>&1 || missing+=(qemu-system-arm)
+    [ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || missing+=(fonts-dejavu-core)
+    if [ ${#missing[@]} -gt 0 ]; then
         local sudo=""
         [ "$(id -u)" -eq 0 ] || sudo=sudo
         timeout 600 $sudo apt-get update
-        DEBIAN_FRONTEND=noninteractive timeout 600 $sudo apt-get install -y --no-install-recommends qemu-system-arm
+        DEBIAN_FRONTEND=noninteractive timeout 600 $sudo apt-get install -y --no-install-recommends "${missing[@]}"
     fi
     qemu-system-arm --version | head -n 1
     if ! command -v defmt-print >/dev/null 2>&1 && [ ! -x "${CARGO_HOME:-$HOME/.cargo}/bin/defmt-print" ]; then
