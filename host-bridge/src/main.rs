@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use mouthpose::commands::{device_sim, eval, fit, ports, stream, voxel};
+use mouthpose::commands::{device_sim, eval, fit, ports, relay, stream, voxel};
 use mouthpose::synth;
 
 /// Mouth posture (centre + outward normal) from a segmented RealSense D405 depth frame or cloud.
@@ -30,6 +30,9 @@ enum Command {
     Ports(ports::PortsArgs),
     /// Simulate the device on a pseudo-terminal (the kernel's protocol service).
     DeviceSim(device_sim::DeviceSimArgs),
+    /// Relay between the host and the device, injecting seeded faults (bit flips, lost and
+    /// inserted bytes, truncation, garbage, delays, device resets).
+    Relay(relay::RelayArgs),
 }
 
 fn main() -> ExitCode {
@@ -66,6 +69,7 @@ fn main() -> ExitCode {
         }),
         Command::Ports(a) => ports::run(a, &mut out).map(|_| ExitCode::SUCCESS),
         Command::DeviceSim(a) => device_sim::run(a, &mut out).map(|_| ExitCode::SUCCESS),
+        Command::Relay(a) => relay::run(a, &mut out).map(|_| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -6,6 +6,7 @@ use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::voxel::{Anchor, Voxel};
 use mouthpose_kernel::{Error, Estimate};
 
+use crate::commands::options::MAX_CAPACITY_CELLS;
 use crate::input::Input;
 
 /// Kernel time for one input, microseconds.
@@ -21,9 +22,11 @@ pub struct Timing {
 
 /// Voxel storage for an input: room for every point twice over, so that the open-addressing
 /// table stays sparse, or exactly `capacity` cells when the caller wants a device's limit.
+/// Never more than [`MAX_CAPACITY_CELLS`] (320 MiB): a larger cloud that needs more cells than
+/// that is the kernel's typed `capacity_exceeded`, not a failed allocation.
 pub fn storage_for(input: &Input, capacity: Option<usize>) -> Vec<Voxel> {
-    let n = capacity.unwrap_or_else(|| (2 * input.max_points()).max(1024));
-    vec![Voxel::EMPTY; n.max(1)]
+    let n = capacity.unwrap_or_else(|| input.max_points().saturating_mul(2).max(1024));
+    vec![Voxel::EMPTY; n.clamp(1, MAX_CAPACITY_CELLS)]
 }
 
 /// The per-axis minimum of the finite points (Open3D's `GetMinBound`), mm.

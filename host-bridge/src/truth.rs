@@ -38,6 +38,19 @@ impl Truth {
             Some(p) => p.split(':').next().unwrap_or(p),
         }
     }
+    /// No perturbation listed.
+    pub fn is_clean(&self) -> bool {
+        self.perturbations.is_empty()
+    }
+    /// Every perturbation, joined by `+` in the order listed (`"poor_seg:leak"`,
+    /// `"poor_seg:erode+spoon"`), or `clean`.
+    pub fn perturbation(&self) -> String {
+        if self.is_clean() {
+            "clean".to_owned()
+        } else {
+            self.perturbations.join("+")
+        }
+    }
 }
 
 /// How far an estimate is from the truth.
@@ -62,5 +75,46 @@ pub fn errors(estimate: &Estimate, truth: &Truth) -> Errors {
         euler_dev_deg: euler_deviation_rad(estimate.pose.normal, f3(truth.normal)).to_degrees(),
         centre_mm: (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
         state_ok: estimate.state == truth.kernel_state(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A minimal recorded-data truth: only the required fields, plus `perturbations`.
+    fn truth(perturbations: &str) -> Truth {
+        serde_json::from_str(&format!(
+            r#"{{"format": "mouthpose-truth/1", "state": "half_open", "centre_mm": [30, 0, 250],
+                "normal": [0, 0, -1], "perturbations": {perturbations}}}"#
+        ))
+        .expect("a minimal truth parses")
+    }
+
+    #[test]
+    fn perturbations_name_the_whole_list_or_clean() {
+        let clean = truth("[]");
+        assert!(clean.is_clean());
+        assert_eq!(
+            (clean.perturbation(), clean.condition()),
+            ("clean".into(), "clean")
+        );
+        let both = truth(r#"["poor_seg:erode", "spoon"]"#);
+        assert!(!both.is_clean());
+        assert_eq!(both.perturbation(), "poor_seg:erode+spoon");
+        assert_eq!(both.condition(), "poor_seg");
+        assert_eq!(both.shape, None);
+    }
+
+    #[test]
+    fn tilt_is_against_the_line_of_sight() {
+        // Facing straight down -z from 30 mm right of the axis at 250 mm: atan(30 / 250).
+        let t = truth("[]");
+        let want = (30.0f32 / 250.0).atan().to_degrees();
+        assert!(
+            (t.tilt_deg() - want).abs() < 1e-3,
+            "{} vs {want}",
+            t.tilt_deg()
+        );
     }
 }

@@ -105,10 +105,18 @@ impl QualityFlags {
     pub const HIGH_RESIDUAL: u16 = 1 << 4;
     /// Many points far behind the face (background leaking into the mask) were rejected.
     pub const BACKGROUND: u16 = 1 << 5;
-    /// The given state disagrees with the geometry.
+    /// The given state disagrees with the geometry: the opening classifies as another state,
+    /// or (which alone makes the estimate low) the inside of the given opening is lip surface.
     pub const STATE_MISMATCH: u16 = 1 << 6;
     /// Two independent estimates of the facing (inner contour, outer lip border) disagree.
     pub const INCONSISTENT: u16 = 1 << 7;
+    /// The posture plane is seen at a grazing angle (normal more than
+    /// [`Quality::OBLIQUE_MIN_RAD`] from the line of sight): the fit is ill-conditioned, and
+    /// the opening may be seen edge-on.
+    pub const OBLIQUE: u16 = 1 << 8;
+    /// The fitted surface is concave towards the camera in every direction (a bowl): the mask
+    /// holds the oral cavity, not the lips.
+    pub const CONCAVE: u16 = 1 << 9;
 
     /// Is `flag` set?
     pub const fn has(self, flag: u16) -> bool {
@@ -116,7 +124,7 @@ impl QualityFlags {
     }
     /// Names of the set flags, for printing.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        const NAMES: [(u16, &str); 8] = [
+        const NAMES: [(u16, &str); 10] = [
             (QualityFlags::PARTIAL_CONTOUR, "partial_contour"),
             (QualityFlags::OCCLUDER, "occluder"),
             (QualityFlags::ONE_SIDED, "one_sided"),
@@ -125,6 +133,8 @@ impl QualityFlags {
             (QualityFlags::BACKGROUND, "background"),
             (QualityFlags::STATE_MISMATCH, "state_mismatch"),
             (QualityFlags::INCONSISTENT, "inconsistent"),
+            (QualityFlags::OBLIQUE, "oblique"),
+            (QualityFlags::CONCAVE, "concave"),
         ];
         NAMES
             .into_iter()
@@ -150,6 +160,17 @@ pub struct Quality {
 impl Quality {
     /// Scores below this are low quality.
     pub const LOW: f32 = 0.5;
+    /// Normals further than this from the line of sight are [`QualityFlags::OBLIQUE`] (70°;
+    /// the synthetic scenes' estimates that were not far off stayed under 60°).
+    pub const OBLIQUE_MIN_RAD: f32 = 1.2217;
+    /// Score factor of a flag that alone makes an estimate low ([`QualityFlags::OBLIQUE`],
+    /// [`QualityFlags::CONCAVE`], and the paper mode's [`QualityFlags::FEW_POINTS`]).
+    pub const DISTRUST_FACTOR: f32 = 0.45;
+    /// A fitted surface whose principal curvatures both exceed this towards the camera is
+    /// [`QualityFlags::CONCAVE`], 1/mm (a bowl of radius under 100 mm; lips bulge towards the
+    /// camera, so their surface is convex; on the synthetic scenes only estimates already low
+    /// came near it).
+    pub const CONCAVE_MIN_CURVATURE_PER_MM: f32 = 0.01;
     /// True when the score is below [`Quality::LOW`].
     pub fn is_low(&self) -> bool {
         self.score < Self::LOW

@@ -18,9 +18,38 @@ use crate::error::{Degeneracy, Error};
 use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};
 use crate::fit::{circle, ellipse, plane, quadric};
 use crate::geom::{self, Frame};
-use crate::pose::{three_point_normal, Pose};
+use crate::pose::{angle_between_rad, three_point_normal, Pose};
 use crate::state::{MouthState, StateEvidence, StatePolicy, StateSource};
 use crate::voxel::Voxel;
+
+/// Fewest down-sampled points for a paper-mode estimate to be trusted (the robust mode's
+/// threshold for lip-surface points).
+const MIN_TRUSTED_POINTS: usize = 60;
+
+/// The paper has no quality figure; this is an extension that says when its answer cannot be
+/// trusted whatever the algorithm: too few points ([`QualityFlags::FEW_POINTS`]), or a cloud
+/// whose total-least-squares plane is seen at a grazing angle ([`QualityFlags::OBLIQUE`]; the
+/// paper's `z` regression understates that tilt, so its own normal cannot tell). The pipeline
+/// lowers the score of an oblique estimate.
+fn paper_quality(cells: &[Voxel]) -> Quality {
+    let mut q = Quality {
+        score: 1.0,
+        arc_coverage: 1.0,
+        flags: QualityFlags(0),
+    };
+    if cells.len() < MIN_TRUSTED_POINTS {
+        q.flags.0 |= QualityFlags::FEW_POINTS;
+        q.score *= Quality::DISTRUST_FACTOR;
+    }
+    if let Ok(fit) = plane::fit_tls(cells.iter().map(|c| c.centroid_mm())) {
+        let p = fit.plane;
+        let sight = [-p.point_mm[0], -p.point_mm[1], -p.point_mm[2]];
+        if angle_between_rad(p.normal, sight) > Quality::OBLIQUE_MIN_RAD {
+            q.flags.0 |= QualityFlags::OBLIQUE;
+        }
+    }
+    q
+}
 
 /// Paper-mode estimate of one down-sampled cloud. With [`StatePolicy::Auto`] the state comes
 /// from the robust mode's geometric classifier (the paper takes it from the segmenter).
@@ -38,11 +67,7 @@ pub(crate) fn estimate(
     };
     let pts = || cells.iter().map(|c| c.centroid_mm());
     let n = cells.len() as u32;
-    let quality = Quality {
-        score: 1.0,
-        arc_coverage: 1.0,
-        flags: QualityFlags(0),
-    };
+    let quality = paper_quality(cells);
     if state == MouthState::Closed {
         let m = geom::moments(pts())?;
         let frame = Frame {
@@ -52,6 +77,13 @@ pub(crate) fn estimate(
             z: [0.0, 0.0, 1.0],
         };
         let (surface, metrics) = quadric::fit_surface(pts(), &frame)?;
+        let mut quality = quality;
+        // `frame.z` points away from the camera: lips (convex towards it) have a positive
+        // Hessian, a bowl opening towards the camera a negative one.
+        if surface.hessian_eigenvalues()[1] < -Quality::CONCAVE_MIN_CURVATURE_PER_MM {
+            quality.flags.0 |= QualityFlags::CONCAVE;
+            quality.score *= Quality::DISTRUST_FACTOR;
+        }
         let centre = surface.point_at(0.0, 0.0);
         let normal = surface
             .normal_at(0.0, 0.0)
@@ -95,6 +127,8 @@ pub(crate) fn estimate(
     let normal = three_point_normal(sample(0.0), sample(tau / 3.0), sample(2.0 * tau / 3.0))
         .ok_or(Error::Degenerate(Degeneracy::Collinear))?;
     let centre = [centre2[0], centre2[1], z_on_plane(centre2[0], centre2[1])];
+    // Outward at the centre (the three-point normal is oriented at its first sample).
+    let normal = geom::towards_camera(normal, centre);
     let major = geom::sub(sample(0.0), centre);
     let pose = Pose::new(centre, normal, major).ok_or(Error::Degenerate(Degeneracy::Collinear))?;
     let conic = SpatialConic {

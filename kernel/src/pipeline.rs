@@ -15,7 +15,8 @@
 
 use crate::camera::{self, Intrinsics};
 use crate::error::{ConfigError, Error};
-use crate::estimate::{Estimate, Mode, PointCounts};
+use crate::estimate::{Estimate, Mode, PointCounts, Quality, QualityFlags};
+use crate::pose::angle_between_rad;
 use crate::state::StatePolicy;
 use crate::voxel::{Anchor, Voxel, VoxelGrid};
 use crate::{paper, robust};
@@ -156,15 +157,31 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             voxels: cells.len() as u32,
             ..counts
         };
-        match self.config.mode {
+        let result = match self.config.mode {
             Mode::Robust => {
                 // Occluders (a spoon) go to the end of the cloud, out of the estimate's slice.
                 let kept = robust::components::drop_occluders(cells, voxel_on);
                 robust::estimate(&cells[..kept], self.config.state, counts, contour_sink)
             }
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
-        }
+        };
+        result.map(flag_oblique)
     }
+}
+
+/// Flags and distrusts an estimate whose normal lies more than [`Quality::OBLIQUE_MIN_RAD`]
+/// from the line of sight (or that its mode found oblique already): seen at such a grazing
+/// angle the opening is nearly edge-on, and no fit of it is trustworthy. The posture itself is
+/// left as it is.
+fn flag_oblique(mut e: Estimate) -> Estimate {
+    let c = e.pose.centre_mm;
+    let grazing =
+        angle_between_rad(e.pose.normal, [-c[0], -c[1], -c[2]]) > Quality::OBLIQUE_MIN_RAD;
+    if grazing || e.quality.flags.has(QualityFlags::OBLIQUE) {
+        e.quality.flags.0 |= QualityFlags::OBLIQUE;
+        e.quality.score *= Quality::DISTRUST_FACTOR;
+    }
+    e
 }
 
 impl<const N: usize> Estimator<[Voxel; N]> {

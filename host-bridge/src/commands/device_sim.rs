@@ -9,6 +9,14 @@
 //!
 //! The pty is in raw mode (no echo, no line editing, 8-bit clean). device-sim keeps the slave
 //! side open itself, so the pty stays up while hosts come and go; it runs until it is killed.
+//!
+//! # Reset
+//! `SIGUSR1` (`kill -USR1 PID`; the PID is on the second line, on stderr) resets the device as
+//! a power cycle resets the board: the service is built anew, so its configuration, its open
+//! frame and any half-received frame are gone, and nothing is sent. Bytes that arrived before
+//! the signal are handled first, so a reset sent in the middle of a frame (as `mouthpose
+//! relay` does) falls in the middle of that frame. The protocol itself has no reset message:
+//! the host finds out from `NotConfigured` or a broken frame, as it would with a board.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -45,22 +53,18 @@ pub fn run(_args: &DeviceSimArgs, _out: &mut dyn Write) -> anyhow::Result<()> {
 
 #[cfg(unix)]
 mod unix {
-    use std::fs::{File, OpenOptions};
-    use std::io::{ErrorKind, Read, Write};
-    use std::os::unix::fs::OpenOptionsExt;
+    use std::io::Write;
     use std::os::unix::io::AsRawFd;
-    use std::path::Path;
 
     use anyhow::{bail, Context};
     use mouthpose_kernel::service::{Identity, Service};
     use mouthpose_kernel::voxel::Voxel;
     use mouthpose_kernel::wire::FirmwareVersion;
-    use nix::fcntl::{fcntl, FcntlArg, OFlag};
     use nix::poll::{poll, PollFd, PollFlags};
-    use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt, PtyMaster};
-    use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
 
     use super::{DeviceSimArgs, BOARD};
+    use crate::link::pty::{self, Pty, ReadOutcome};
+    use crate::link::signal::{self, Flag};
 
     /// What `Info` reports: the firmware's version, device-sim's name.
     const IDENTITY: Identity = Identity {
@@ -76,122 +80,71 @@ mod unix {
     /// the rest of the reply is dropped (nobody is reading the pty).
     const WRITE_WAIT_MS: i32 = 1000;
 
-    /// Wake-up period while idle, ms (for [`release_exclusive`]).
+    /// Wake-up period while idle, ms (for [`Pty::release_exclusive`]).
     const IDLE_MS: i32 = 200;
+
+    fn power_on(cells: usize) -> Service<Vec<Voxel>> {
+        Service::from_storage(vec![Voxel::EMPTY; cells], IDENTITY)
+    }
 
     pub(super) fn run(args: &DeviceSimArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         if args.capacity == 0 {
             bail!("--capacity must be at least 1 cell");
         }
-        let (mut master, slave, path) = open_pty()?;
+        signal::watch(Flag::User1).context("installing the SIGUSR1 (reset) handler")?;
+        let mut pty = Pty::open().context("opening a pty")?;
+        let fd = pty.master.as_raw_fd();
         if let Some(link) = &args.link {
-            make_link(link, &path)?;
+            pty::make_link(link, &pty.path)
+                .with_context(|| format!("--link {}", link.display()))?;
         }
-        writeln!(out, "device-sim: listening on {path}")?;
+        writeln!(out, "device-sim: listening on {}", pty.path)?;
         out.flush()?;
         eprintln!(
-            "device-sim: {} voxel cells ({} KiB), protocol {}; stop with Ctrl-C",
+            "device-sim: {} voxel cells ({} KiB), protocol {}; reset with SIGUSR1 (kill -USR1 {}), stop with Ctrl-C",
             args.capacity,
             args.capacity * Voxel::SIZE_BYTES / 1024,
-            mouthpose_kernel::wire::PROTOCOL_VERSION
+            mouthpose_kernel::wire::PROTOCOL_VERSION,
+            std::process::id()
         );
-        let mut service = Service::from_storage(vec![Voxel::EMPTY; args.capacity], IDENTITY);
+        let mut service = power_on(args.capacity);
+        let mut resets = 0u64;
         let mut buf = vec![0u8; 4096];
         let mut replies = Vec::new();
         loop {
-            release_exclusive(&slave);
-            let mut fds = [PollFd::new(master.as_raw_fd(), PollFlags::POLLIN)];
+            pty.release_exclusive();
+            let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
             match poll(&mut fds, IDLE_MS) {
-                Ok(0) => continue,
-                Ok(_) => {}
-                Err(nix::errno::Errno::EINTR) => continue,
+                Ok(_) | Err(nix::errno::Errno::EINTR) => {}
                 Err(e) => return Err(e).context("poll on the pty"),
             }
-            let n = match master.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => n,
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
-                    continue
-                }
-                // EIO: the pty's other side is gone for good.
-                Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => break,
-                Err(e) => return Err(e).context("reading the pty"),
-            };
-            replies.clear();
-            service.on_bytes(&buf[..n], &mut |frame: &[u8]| {
-                replies.extend_from_slice(frame)
-            });
-            write_replies(&mut master, &replies)?;
-        }
-        eprintln!("device-sim: the pty closed");
-        Ok(())
-    }
-
-    /// Lets the next host open the pty even if the last one was killed before it could clear
-    /// TIOCEXCL (which, on a pty, outlives its holder while device-sim keeps the pair open).
-    /// A live host keeps its flock(2), so a second `mouthpose stream` still finds it busy.
-    fn release_exclusive(slave: &File) {
-        // SAFETY: `slave` is an open tty descriptor for the duration of the call, and TIOCNXCL
-        // takes no argument.
-        unsafe {
-            nix::libc::ioctl(slave.as_raw_fd(), nix::libc::TIOCNXCL);
-        }
-    }
-
-    /// A pty pair in raw mode: the master, the slave (kept open) and the slave's path.
-    fn open_pty() -> anyhow::Result<(PtyMaster, File, String)> {
-        let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY).context("posix_openpt")?;
-        grantpt(&master).context("grantpt")?;
-        unlockpt(&master).context("unlockpt")?;
-        let path = ptsname_r(&master).context("ptsname")?;
-        let slave = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .custom_flags(nix::libc::O_NOCTTY)
-            .open(&path)
-            .with_context(|| format!("opening {path}"))?;
-        let mut t = tcgetattr(slave.as_raw_fd()).context("tcgetattr")?;
-        cfmakeraw(&mut t);
-        tcsetattr(slave.as_raw_fd(), SetArg::TCSANOW, &t).context("tcsetattr")?;
-        fcntl(master.as_raw_fd(), FcntlArg::F_SETFL(OFlag::O_NONBLOCK)).context("fcntl")?;
-        Ok((master, slave, path))
-    }
-
-    fn make_link(link: &Path, target: &str) -> anyhow::Result<()> {
-        if let Ok(meta) = link.symlink_metadata() {
-            if !meta.file_type().is_symlink() {
-                bail!(
-                    "--link {}: exists and is not a symlink; not replacing it",
-                    link.display()
-                );
-            }
-            std::fs::remove_file(link)
-                .with_context(|| format!("removing the old link {}", link.display()))?;
-        }
-        std::os::unix::fs::symlink(target, link)
-            .with_context(|| format!("--link {}: cannot create the symlink", link.display()))
-    }
-
-    /// Writes `bytes` to the master, waiting up to [`WRITE_WAIT_MS`] for room each time.
-    fn write_replies(master: &mut PtyMaster, mut bytes: &[u8]) -> anyhow::Result<()> {
-        while !bytes.is_empty() {
-            match master.write(bytes) {
-                Ok(n) => bytes = &bytes[n..],
-                Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                    let mut fds = [PollFd::new(master.as_raw_fd(), PollFlags::POLLOUT)];
-                    if matches!(poll(&mut fds, WRITE_WAIT_MS), Ok(0)) {
-                        eprintln!(
-                            "device-sim: nobody reads the pty; {} reply bytes dropped",
-                            bytes.len()
-                        );
+            // Whatever has arrived is handled before a reset that was asked for meanwhile, so
+            // that a reset sent in the middle of a frame falls in the middle of that frame.
+            loop {
+                let n = match pty::read_now(&mut pty.master, &mut buf).context("reading the pty")? {
+                    ReadOutcome::Data(n) => n,
+                    ReadOutcome::Nothing => break,
+                    ReadOutcome::Closed => {
+                        eprintln!("device-sim: the pty closed");
                         return Ok(());
                     }
+                };
+                replies.clear();
+                service.on_bytes(&buf[..n], &mut |frame: &[u8]| {
+                    replies.extend_from_slice(frame)
+                });
+                let dropped = pty::write_waiting(&mut pty.master, fd, &replies, WRITE_WAIT_MS)
+                    .context("writing the pty")?;
+                if dropped > 0 {
+                    eprintln!("device-sim: nobody reads the pty; {dropped} reply bytes dropped");
                 }
-                Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => return Ok(()),
-                Err(e) => return Err(e).context("writing the pty"),
+            }
+            if signal::take(Flag::User1) {
+                // As at power-on: no configuration, no open frame, an empty receive buffer.
+                service = power_on(args.capacity);
+                resets += 1;
+                eprintln!("device-sim: reset ({resets} so far)");
             }
         }
-        Ok(())
     }
 }

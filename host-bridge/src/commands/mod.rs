@@ -5,5 +5,6 @@ pub mod eval;
 pub mod fit;
 pub mod options;
 pub mod ports;
+pub mod relay;
 pub mod stream;
 pub mod voxel;

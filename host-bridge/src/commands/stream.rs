@@ -15,18 +15,32 @@
 //! A failed input is reported (`ok: false`, `error.kind`, `error.message`), never dropped. If
 //! the link itself fails (the port closes, or the device stops answering even a `Ping`), the
 //! remaining inputs are reported as not sent and the command exits with status 1.
+//!
+//! # Link figures
+//! At the end, one `stream: link: ...` line on stderr (and `--link-stats FILE`, JSON) says what
+//! the run cost the link ([`RunFigures`]): inputs sent, answered, lost (each with its reason,
+//! the error's kind and message, also on its own output line), retried, the faults the link
+//! detected by kind, and the times the device had to be configured again after a reset. With
+//! `--verify` every answer is also checked against the kernel run in-process on the input as
+//! the device received it (`fit --capacity` the device's grid, clouds in 0.01 mm fixed point):
+//! an answer that differs is counted as `undetected` (a corrupted result that got through) and
+//! makes the command fail (status 1). `mouthpose relay` counts the faults it injected.
 
+use std::borrow::Cow;
+use std::collections::BTreeMap;
 use std::io::Write;
+use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use mouthpose_kernel::pipeline::Config;
 use mouthpose_kernel::wire::{bytes_per_masked_pixel, point_from_wire, point_to_wire};
+use mouthpose_kernel::{Error, Estimate};
 use serde_json::{json, Value};
 
 use super::fit::{self, Outcome};
 use super::options::{InputArgs, KernelArgs};
 use crate::input::{Input, SCENE_TRUTH};
-use crate::link::{self, FrameData, FrameReport, Link, LinkError, LinkOptions, Traffic};
+use crate::link::{self, FrameData, FrameReport, Link, LinkError, LinkOptions, LinkStats, Traffic};
 use crate::report;
 use crate::run::{self, Timing};
 use crate::truth::{self, Truth};
@@ -74,6 +88,126 @@ pub struct StreamArgs {
     /// One JSON object per input (NDJSON) instead of the summary.
     #[arg(long)]
     pub json: bool,
+    /// Write the run's link figures here as JSON (sent, answered, lost with reasons, retried,
+    /// faults detected by kind, reconnects; with --verify, undetected).
+    #[arg(long, value_name = "FILE")]
+    pub link_stats: Option<PathBuf>,
+    /// Check every answer against the kernel run in-process on the input as the device got it;
+    /// an answer that differs counts as undetected corruption (the command then fails).
+    #[arg(long)]
+    pub verify: bool,
+}
+
+/// Normals of the device's and the in-process estimate may differ by this much per component
+/// (`--verify`): the firmware's f32 arithmetic on the M4F may round differently.
+pub const VERIFY_NORMAL_TOL: f32 = 1e-3;
+/// Centres may differ by this much per component, mm (`--verify`).
+pub const VERIFY_CENTRE_TOL_MM: f32 = 1e-2;
+
+/// One lost input: what it was and why.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Lost {
+    /// The input's name.
+    pub input: String,
+    /// `error.kind` (`timeout`, `link_failed`, ...).
+    pub kind: String,
+    /// `error.message`: the exchange, the attempts and the last fault.
+    pub reason: String,
+}
+
+/// What one `stream` run cost the link: the host's half of the fault figures.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RunFigures {
+    /// Inputs given to the link (loaded, not skipped after a fatal link failure).
+    pub sent: u64,
+    /// Inputs the device answered (an estimate or the kernel's typed error).
+    pub answered: u64,
+    /// Inputs given up after the last attempt, each with its reason.
+    pub lost: u64,
+    /// [`RunFigures::lost`], by error kind.
+    pub lost_by: BTreeMap<String, u64>,
+    /// The lost inputs.
+    pub lost_inputs: Vec<Lost>,
+    /// Inputs not sent because the link had failed for good.
+    pub not_sent: u64,
+    /// The link's own counts (frames, retries, faults detected by kind, reconnects).
+    pub link: LinkStats,
+    /// Answers checked against the in-process kernel (`--verify`).
+    pub verified: u64,
+    /// ... of which bit for bit the same.
+    pub verified_exact: u64,
+    /// Answers that differ from the in-process kernel's: corruption that got through.
+    pub undetected: u64,
+}
+
+impl RunFigures {
+    /// The one-line summary.
+    pub fn line(&self) -> String {
+        let by = |m: &BTreeMap<String, u64>| {
+            if m.is_empty() {
+                String::new()
+            } else {
+                let parts: Vec<String> = m.iter().map(|(k, v)| format!("{k} {v}")).collect();
+                format!(" ({})", parts.join(", "))
+            }
+        };
+        let verify = if self.verified > 0 || self.undetected > 0 {
+            format!(
+                "; verified {} ({} bit for bit), undetected {}",
+                self.verified, self.verified_exact, self.undetected
+            )
+        } else {
+            String::new()
+        };
+        format!(
+            "{} sent, {} answered, {} lost{}, {} not sent; {} retried ({} retries); {} faults detected{}; {} reconnects{verify}",
+            self.sent,
+            self.answered,
+            self.lost,
+            by(&self.lost_by),
+            self.not_sent,
+            self.link.retried,
+            self.link.retries,
+            self.link.detected,
+            by(&self.link.detected_by),
+            self.link.reconnects,
+        )
+    }
+}
+
+/// How a device answer compares with the in-process one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Agreement {
+    /// Bit for bit.
+    Exact,
+    /// Same state, mode, model kind, point counts and error; normal and centre within
+    /// [`VERIFY_NORMAL_TOL`] and [`VERIFY_CENTRE_TOL_MM`].
+    Within,
+    /// Anything else.
+    Differs,
+}
+
+/// Compares the device's outcome with the in-process kernel's.
+pub fn agreement(device: &Result<Estimate, Error>, local: &Result<Estimate, Error>) -> Agreement {
+    if device == local {
+        return Agreement::Exact;
+    }
+    let (Ok(d), Ok(l)) = (device, local) else {
+        return Agreement::Differs;
+    };
+    let close = |a: [f32; 3], b: [f32; 3], tol: f32| (0..3).all(|i| (a[i] - b[i]).abs() <= tol);
+    let same = d.state == l.state
+        && d.state_source == l.state_source
+        && d.mode == l.mode
+        && d.points == l.points
+        && std::mem::discriminant(&d.model) == std::mem::discriminant(&l.model)
+        && close(d.pose.normal, l.pose.normal, VERIFY_NORMAL_TOL)
+        && close(d.pose.centre_mm, l.pose.centre_mm, VERIFY_CENTRE_TOL_MM);
+    if same {
+        Agreement::Within
+    } else {
+        Agreement::Differs
+    }
 }
 
 /// Runs `stream`, writing to `out`. `Err` when the link cannot be opened or failed for good
@@ -108,8 +242,11 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
     }
     let mut outcome = Outcome { ok: 0, failed: 0 };
     let mut fatal: Option<LinkError> = None;
+    let mut figures = RunFigures::default();
+    let cells = usize::try_from(info.capacities.voxel_cells).unwrap_or(usize::MAX);
     for (name, spec) in specs {
         if let Some(f) = &fatal {
+            figures.not_sent += 1;
             outcome.failed += 1;
             let msg = format!("not sent: the link failed on an earlier input ({f})");
             let name = spec.as_ref().map_or(name, |s| s.name());
@@ -127,12 +264,41 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         };
         let name = spec.name();
         let before = link.traffic();
-        let sent = stream_one(&mut link, &name, &input, &config);
+        let as_sent = as_sent(&input);
+        figures.sent += 1;
+        let sent = stream_one(&mut link, &name, &as_sent, &config);
         let traffic = link.traffic().since(before);
         let report = match sent {
-            Ok(r) => r,
+            Ok(r) => {
+                figures.answered += 1;
+                if args.verify {
+                    let (local, _) = run::estimate(&as_sent, &config, Some(cells));
+                    figures.verified += 1;
+                    match agreement(&r.outcome, &local) {
+                        Agreement::Exact => figures.verified_exact += 1,
+                        Agreement::Within => {}
+                        Agreement::Differs => {
+                            figures.undetected += 1;
+                            eprintln!(
+                                "stream: {name}: UNDETECTED: the device's answer differs from the in-process kernel's\n  device {:?}\n  kernel {:?}",
+                                r.outcome, local
+                            );
+                        }
+                    }
+                }
+                r
+            }
             Err(e) => {
                 outcome.failed += 1;
+                if !matches!(e, LinkError::ConfigRejected(_) | LinkError::Encode(_)) {
+                    figures.lost += 1;
+                    *figures.lost_by.entry(e.kind().to_string()).or_default() += 1;
+                    figures.lost_inputs.push(Lost {
+                        input: name.clone(),
+                        kind: e.kind().to_string(),
+                        reason: e.to_string(),
+                    });
+                }
                 // After a timeout, a Ping tells a device that stopped from one frame that got lost.
                 let lost = e.is_fatal() || (e.kind() == "timeout" && link.ping().is_err());
                 print_error(
@@ -181,6 +347,20 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
             }
         }
     }
+    figures.link = link.stats().clone();
+    eprintln!("stream: link: {}", figures.line());
+    if let Some(path) = &args.link_stats {
+        let v = serde_json::to_value(&figures)?;
+        std::fs::write(path, format!("{v:#}\n"))
+            .with_context(|| format!("--link-stats {}", path.display()))?;
+    }
+    if figures.undetected > 0 && fatal.is_none() {
+        bail!(
+            "--verify: {} of {} answers differ from the in-process kernel's",
+            figures.undetected,
+            figures.verified
+        );
+    }
     match fatal {
         Some(e) => Err(anyhow::Error::new(e).context(format!(
             "the link failed; {} of {} inputs estimated",
@@ -191,7 +371,22 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
     }
 }
 
-/// Configures the device for `input` (if it is not already) and sends it.
+/// The input as the device receives it: clouds in 0.01 mm fixed point, non-finite points
+/// left out (they cannot be sent); depth frames as they are.
+fn as_sent(input: &Input) -> Cow<'_, Input> {
+    match input {
+        Input::Cloud(points) => Cow::Owned(Input::Cloud(
+            points
+                .iter()
+                .filter_map(|p| point_to_wire(*p).ok().map(point_from_wire))
+                .collect(),
+        )),
+        Input::Depth { .. } => Cow::Borrowed(input),
+    }
+}
+
+/// Configures the device for `input` (if it is not already) and sends it; `input` is as sent
+/// ([`as_sent`]), so that Open3D anchoring uses the device's own minimum bound.
 fn stream_one<T: link::Transport>(
     link: &mut Link<T>,
     name: &str,
@@ -199,18 +394,12 @@ fn stream_one<T: link::Transport>(
     config: &Config,
 ) -> Result<FrameReport, LinkError> {
     match input {
-        Input::Cloud(points) => {
-            // The points as the device gets them (0.01 mm fixed point; non-finite ones cannot
-            // be sent), so that Open3D anchoring uses the device's own minimum bound.
-            let sendable: Vec<[f32; 3]> = points
-                .iter()
-                .filter_map(|p| point_to_wire(*p).ok().map(point_from_wire))
-                .collect();
-            let config = run::resolve_anchor(config, &Input::Cloud(sendable.clone()));
+        Input::Cloud(sendable) => {
+            let config = run::resolve_anchor(config, input);
             // Point frames do not use the intrinsics: keep whatever the device has.
             let k = link.setup().map_or(link::POINTS_INTRINSICS, |(k, _)| k);
             link.configure(k, config)?;
-            link.frame(name, FrameData::Points(&sendable))
+            link.frame(name, FrameData::Points(sendable))
         }
         Input::Depth {
             depth,

@@ -28,6 +28,8 @@ pub struct Series {
 pub const SIZE_PX: (u32, u32) = (1150, 640);
 /// Width of the legend column right of the plot, px.
 pub const LEGEND_PX: u32 = 330;
+/// Series up to which each CDF line is labelled where it stops.
+const MAX_END_LABELS: usize = 3;
 /// Width of a tilt bin for the median line, deg.
 pub const TILT_BIN_DEG: f64 = 5.0;
 /// The band above the error axis where failures are drawn (a pale sand, unlike any grey of
@@ -47,14 +49,11 @@ fn axis_max(v: f64, at_least: f64) -> f64 {
     (v / step - 1e-9).ceil() * step
 }
 
-/// Nearest-rank quantile `q` (0..=1) of `sorted` (ascending, failures as +inf last); `None`
-/// when empty.
+/// Quantile `q` (0..=1) of `sorted` (ascending, failures as +inf last), interpolated like the
+/// eval tables' (`commands::eval::stats::quantile`), so legends and tables agree; `None` when
+/// empty.
 fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    Some(sorted[rank - 1])
+    (!sorted.is_empty()).then(|| crate::commands::eval::stats::quantile(sorted, q))
 }
 
 /// Ascending copy with every non-finite value (a failure) as +inf at the end.
@@ -86,11 +85,7 @@ pub fn binned_medians(points: &[(f64, f64)], x0_deg: f64) -> Vec<(f64, f64)> {
         .filter(|(_, ys)| ys.len() >= MIN_PER_BIN)
         .map(|(k, ys)| {
             let s = sorted_errors(ys.into_iter());
-            let m = if s.len() % 2 == 1 {
-                s[s.len() / 2]
-            } else {
-                0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2])
-            };
+            let m = quantile(&s, 0.5).unwrap_or(f64::NAN);
             (x0_deg + (k as f64 + 0.5) * TILT_BIN_DEG, m)
         })
         .collect()
@@ -168,7 +163,7 @@ fn detail(sorted: &[f64]) -> String {
     }
     let failed = sorted.iter().filter(|e| !e.is_finite()).count();
     format!(
-        "n={n}, median {}, 90 % {}, failed {failed}",
+        "n {n}, median {}, p90 {}, {failed} failed",
         deg(quantile(sorted, 0.5)),
         deg(quantile(sorted, 0.9))
     )
@@ -381,7 +376,7 @@ pub fn error_cdf(path: &Path, title: &str, series: &[(String, Vec<f64>)]) -> any
             let failed = s.iter().filter(|e| !e.is_finite()).count();
             let mut text = detail(s);
             if beyond > 0 {
-                text.push_str(&format!(", {beyond} beyond {}°", deg_label(x_max)));
+                text.push_str(&format!(", {beyond} > {}°", deg_label(x_max)));
             }
             if !s.is_empty() {
                 let steps = cdf_steps(s, x_max);
@@ -389,8 +384,9 @@ pub fn error_cdf(path: &Path, title: &str, series: &[(String, Vec<f64>)]) -> any
                 chart
                     .draw_series(LineSeries::new(steps, c.stroke_width(3)))
                     .map_err(plot_err)?;
-                if failed + beyond > 0 {
-                    // Where the line stops, and why.
+                // Where the line stops, and why (with many series the labels would pile up
+                // at the top: the legend carries the same counts).
+                if failed + beyond > 0 && series.len() <= MAX_END_LABELS {
                     let why = match (failed, beyond) {
                         (f, 0) => format!("{f} failed"),
                         (0, b) => format!("{b} beyond"),
@@ -424,11 +420,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quantile_is_nearest_rank_and_failures_sort_last() {
+    fn quantile_interpolates_and_failures_sort_last() {
         let s = sorted_errors([3.0, f64::INFINITY, 1.0, f64::NAN, 2.0].into_iter());
         assert_eq!(&s[..3], &[1.0, 2.0, 3.0]);
         assert!(s[3..].iter().all(|e| *e == f64::INFINITY));
         assert_eq!(quantile(&s, 0.5), Some(3.0));
+        assert_eq!(quantile(&s[..4], 0.5), Some(2.5));
         assert_eq!(quantile(&s, 0.9), Some(f64::INFINITY));
         assert_eq!(quantile(&[], 0.5), None);
     }

@@ -3,6 +3,10 @@
 //! Every message starts with the file's path, then says what went wrong, so that a message
 //! printed on its own (by the binary, or in a test log) is enough to find and fix the file:
 //! `samples/x.ply: truncated binary body: expected 4096 vertices, got 1201`.
+//!
+//! The operating system's or `serde_json`'s own error is part of that message and is not
+//! also returned by [`std::error::Error::source`]: a reporter that prints the whole chain
+//! (`anyhow`'s `{:#}`) would otherwise print it twice. [`IoError::os_error`] gives it back.
 
 use std::path::{Path, PathBuf};
 
@@ -13,36 +17,36 @@ use mouthpose_kernel::ConfigError;
 #[non_exhaustive]
 pub enum IoError {
     /// The file could not be opened for reading (missing, a directory, no permission, ...).
-    #[error("{}: cannot open: {source}", path.display())]
+    #[error("{}: cannot open: {os}", path.display())]
     Open {
         /// The file.
         path: PathBuf,
         /// What the operating system said.
-        source: std::io::Error,
+        os: std::io::Error,
     },
     /// Reading an opened file failed for a reason other than its contents.
-    #[error("{}: read failed: {source}", path.display())]
+    #[error("{}: read failed: {os}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
         /// What the operating system said.
-        source: std::io::Error,
+        os: std::io::Error,
     },
     /// The file could not be created (or truncated) for writing.
-    #[error("{}: cannot create: {source}", path.display())]
+    #[error("{}: cannot create: {os}", path.display())]
     Create {
         /// The file.
         path: PathBuf,
         /// What the operating system said.
-        source: std::io::Error,
+        os: std::io::Error,
     },
     /// Writing to a created file failed (disk full, ...).
-    #[error("{}: write failed: {source}", path.display())]
+    #[error("{}: write failed: {os}", path.display())]
     Write {
         /// The file.
         path: PathBuf,
         /// What the operating system said.
-        source: std::io::Error,
+        os: std::io::Error,
     },
     /// The PLY header or body is malformed, truncated or lacks what is needed.
     #[error("{}: {problem}", path.display())]
@@ -61,12 +65,12 @@ pub enum IoError {
         problem: String,
     },
     /// The JSON is not well formed, or a required field is missing or has the wrong type.
-    #[error("{}: JSON: {source}", path.display())]
+    #[error("{}: JSON: {json}", path.display())]
     Json {
         /// The file.
         path: PathBuf,
         /// What `serde_json` said (with line and column where it knows them).
-        source: serde_json::Error,
+        json: serde_json::Error,
     },
     /// Sizes that must agree do not: depth and mask images of different sizes, a pixel buffer
     /// whose length is not width x height, colours and points of different counts.
@@ -114,31 +118,43 @@ impl IoError {
         }
     }
 
-    pub(crate) fn open(path: &Path, source: std::io::Error) -> Self {
+    /// The operating system's error behind an open, read, create or write failure.
+    #[must_use]
+    pub fn os_error(&self) -> Option<&std::io::Error> {
+        match self {
+            IoError::Open { os, .. }
+            | IoError::Read { os, .. }
+            | IoError::Create { os, .. }
+            | IoError::Write { os, .. } => Some(os),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn open(path: &Path, os: std::io::Error) -> Self {
         IoError::Open {
             path: path.to_path_buf(),
-            source,
+            os,
         }
     }
 
-    pub(crate) fn read(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn read(path: &Path, os: std::io::Error) -> Self {
         IoError::Read {
             path: path.to_path_buf(),
-            source,
+            os,
         }
     }
 
-    pub(crate) fn create(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn create(path: &Path, os: std::io::Error) -> Self {
         IoError::Create {
             path: path.to_path_buf(),
-            source,
+            os,
         }
     }
 
-    pub(crate) fn write(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn write(path: &Path, os: std::io::Error) -> Self {
         IoError::Write {
             path: path.to_path_buf(),
-            source,
+            os,
         }
     }
 
@@ -203,9 +219,22 @@ mod tests {
     }
 
     #[test]
-    fn os_errors_are_kept_as_the_source() {
+    fn os_errors_are_in_the_message_once_and_kept() {
         let e = IoError::read(Path::new("a"), std::io::Error::other("disk on fire"));
-        let source = std::error::Error::source(&e).expect("source kept");
-        assert_eq!(source.to_string(), "disk on fire");
+        assert_eq!(
+            e.os_error().map(ToString::to_string).as_deref(),
+            Some("disk on fire")
+        );
+        // Not the source as well: anyhow's `{:#}` would print "disk on fire" twice.
+        assert!(std::error::Error::source(&e).is_none());
+        let chained = format!("{:#}", anyhow::Error::new(e));
+        assert_eq!(chained, "a: read failed: disk on fire");
+        let json = serde_json::from_str::<u32>("\"x\"").unwrap_err();
+        let e = IoError::Json {
+            path: PathBuf::from("k.json"),
+            json,
+        };
+        let chained = format!("{:#}", anyhow::Error::new(e));
+        assert_eq!(chained.matches("invalid type").count(), 1, "{chained}");
     }
 }

@@ -239,11 +239,26 @@ fn open_png(path: &Path, transform: Transformations) -> Result<png::Reader<BufRe
     decoder.read_info().map_err(|e| decoding_error(path, e))
 }
 
+/// Largest decoded image accepted, bytes (256 MiB: a 16-bit 11,585 x 11,585 px frame; a D405
+/// depth frame is at most 1280 x 720 x 2 bytes = 1.8 MiB). A header claiming more is refused
+/// before anything is allocated, so a 100-byte file cannot ask for gigabytes.
+pub const MAX_IMAGE_BYTES: usize = 256 << 20;
+
 /// Decodes the first frame: (width, height, sample bytes in the reader's output format).
 fn decode(path: &Path, reader: &mut png::Reader<BufReader<File>>) -> Result<(u32, u32, Vec<u8>)> {
+    let (width, height) = (reader.info().width, reader.info().height);
     let size = reader
         .output_buffer_size()
-        .ok_or_else(|| IoError::png(path, "image too large to hold in memory"))?;
+        .filter(|&n| n <= MAX_IMAGE_BYTES)
+        .ok_or_else(|| {
+            IoError::format(
+                path,
+                format!(
+                    "image of {width}x{height} px is too large (more than {} MiB decoded)",
+                    MAX_IMAGE_BYTES >> 20
+                ),
+            )
+        })?;
     let mut buf = vec![0; size];
     let info = reader
         .next_frame(&mut buf)
@@ -654,5 +669,62 @@ mod tests {
         );
         let e = read_depth_png(&dir.path("absent.png")).unwrap_err();
         assert!(matches!(e, IoError::Open { .. }), "{e:?}");
+    }
+
+    /// A PNG whose header claims `w` x `h` px but whose data is a few bytes.
+    fn lying_png(w: u32, h: u32, bit_depth: u8, colour_type: u8) -> Vec<u8> {
+        fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+            out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            let start = out.len();
+            out.extend_from_slice(kind);
+            out.extend_from_slice(data);
+            let crc = crc32(&out[start..]);
+            out.extend_from_slice(&crc.to_be_bytes());
+        }
+        fn crc32(bytes: &[u8]) -> u32 {
+            let mut c = !0u32;
+            for &b in bytes {
+                c ^= u32::from(b);
+                for _ in 0..8 {
+                    c = if c & 1 != 0 {
+                        0xEDB8_8320 ^ (c >> 1)
+                    } else {
+                        c >> 1
+                    };
+                }
+            }
+            !c
+        }
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut ihdr = Vec::new();
+        ihdr.extend_from_slice(&w.to_be_bytes());
+        ihdr.extend_from_slice(&h.to_be_bytes());
+        ihdr.extend_from_slice(&[bit_depth, colour_type, 0, 0, 0]);
+        chunk(&mut out, b"IHDR", &ihdr);
+        // A zlib stream holding two zero bytes: header, one stored block, Adler-32.
+        chunk(
+            &mut out,
+            b"IDAT",
+            &[
+                0x78, 0x01, 0x01, 0x02, 0x00, 0xfd, 0xff, 0, 0, 0x00, 0x02, 0x00, 0x01,
+            ],
+        );
+        chunk(&mut out, b"IEND", &[]);
+        out
+    }
+
+    #[test]
+    fn a_header_claiming_a_giant_image_is_refused_before_allocating() {
+        let dir = TestDir::new("png-giant");
+        let p = dir.file("giant.png", &lying_png(60_000, 60_000, 16, 0));
+        let e = read_depth_png(&p).unwrap_err();
+        assert!(matches!(e, IoError::Format { .. }), "{e:?}");
+        assert!(e.to_string().contains("60000x60000 px is too large"), "{e}");
+        let e = read_mask_png(&dir.file("giant-mask.png", &lying_png(30_000, 30_000, 8, 6)))
+            .unwrap_err();
+        assert!(e.to_string().contains("30000x30000 px is too large"), "{e}");
+        // A small image with the same lie about its data is a plain truncation error.
+        let e = read_depth_png(&dir.file("small.png", &lying_png(64, 64, 16, 0))).unwrap_err();
+        assert!(matches!(e, IoError::Png { .. }), "{e:?}");
     }
 }

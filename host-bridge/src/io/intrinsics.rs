@@ -53,16 +53,18 @@ struct Fields {
 ///
 /// # Errors
 /// [`IoError::Json`] for malformed JSON or a missing or mistyped field (serde names it),
-/// [`IoError::Format`] for a width or height that does not fit `u16` (65 535 px),
+/// [`IoError::Format`] for a width or height that does not fit `u16` (65 535 px) or a
+/// principal point more than one image size outside the image (`ppx` outside
+/// `-width..=2 width`, `ppy` likewise),
 /// [`IoError::Config`] for values that cannot deproject (zero, negative or non-finite focal
 /// length or depth scale, empty image, ...), and [`IoError::Open`] / [`IoError::Read`].
 pub fn read_intrinsics(path: &Path) -> Result<Intrinsics> {
     let file = File::open(path).map_err(|e| IoError::open(path, e))?;
-    let json_error = |source: serde_json::Error| match source.io_error_kind() {
-        Some(_) => IoError::read(path, source.into()),
+    let json_error = |json: serde_json::Error| match json.io_error_kind() {
+        Some(_) => IoError::read(path, json.into()),
         None => IoError::Json {
             path: path.to_path_buf(),
-            source,
+            json,
         },
     };
     let root: Value = serde_json::from_reader(BufReader::new(file)).map_err(json_error)?;
@@ -82,7 +84,7 @@ pub fn read_intrinsics(path: &Path) -> Result<Intrinsics> {
             None => {
                 return Err(IoError::Json {
                     path: path.to_path_buf(),
-                    source: serde::de::Error::missing_field("depth_scale"),
+                    json: serde::de::Error::missing_field("depth_scale"),
                 })
             }
         },
@@ -108,6 +110,27 @@ pub fn read_intrinsics(path: &Path) -> Result<Intrinsics> {
         path: path.to_path_buf(),
         reason,
     })?;
+    for (name, pp_px, size_px, extent) in [
+        ("ppx", intrinsics.ppx_px, intrinsics.width, "wide"),
+        ("ppy", intrinsics.ppy_px, intrinsics.height, "high"),
+    ] {
+        let size = f32::from(size_px);
+        if !(-size..=2.0 * size).contains(&pp_px) {
+            let pp = if pp_px.abs() < 1.0e6 {
+                format!("{pp_px}")
+            } else {
+                format!("{pp_px:e}")
+            };
+            return Err(IoError::format(
+                path,
+                format!(
+                    "{name} {pp} px lies far outside the {size_px} px {extent} image (the \
+                     principal point is near the image centre; more than one image size away \
+                     is refused)"
+                ),
+            ));
+        }
+    }
     Ok(intrinsics)
 }
 
@@ -134,7 +157,7 @@ pub fn write_intrinsics(path: &Path, intrinsics: &Intrinsics) -> Result<()> {
     };
     let mut text = serde_json::to_string_pretty(&fields).map_err(|e| IoError::Json {
         path: path.to_path_buf(),
-        source: e,
+        json: e,
     })?;
     text.push('\n');
     let mut file = File::create(path).map_err(|e| IoError::create(path, e))?;
@@ -361,5 +384,37 @@ mod tests {
         let dir = TestDir::new("intr-absent");
         let e = read_intrinsics(&dir.path("absent.json")).unwrap_err();
         assert!(matches!(e, IoError::Open { .. }), "{e:?}");
+    }
+
+    #[test]
+    fn a_principal_point_far_outside_the_image_is_a_format_error() {
+        let dir = TestDir::new("intr-pp");
+        let e = read_err(
+            &dir,
+            "ppx.json",
+            &FLAT.replace(r#""ppx":434.6"#, r#""ppx":1e30"#),
+        );
+        assert!(matches!(e, IoError::Format { .. }), "{e:?}");
+        assert!(
+            e.to_string()
+                .contains("ppx 1e30 px lies far outside the 848 px wide image"),
+            "{e}"
+        );
+        let e = read_err(
+            &dir,
+            "ppy.json",
+            &FLAT.replace(r#""ppy":242.1"#, r#""ppy":-481"#),
+        );
+        assert!(
+            e.to_string()
+                .contains("ppy -481 px lies far outside the 480 px high image"),
+            "{e}"
+        );
+        // Off-centre but within one image size: accepted (a crop keeps the full frame's point).
+        let k = read_intrinsics(&dir.file(
+            "crop.json",
+            FLAT.replace(r#""ppx":434.6"#, r#""ppx":-800"#).as_bytes(),
+        ));
+        assert_eq!(k.unwrap().ppx_px, -800.0);
     }
 }

@@ -44,6 +44,11 @@ const MAX_HEADER_BYTES: u64 = 1 << 20;
 /// gigabytes before the body proves it); larger clouds still load, growing as they are read.
 const MAX_PREALLOCATED_POINTS: usize = 1 << 20;
 
+/// Most vertices a cloud may declare: 16,777,216 (192 MiB of `f32` x/y/z once read). A D405
+/// frame has at most 1280 x 720 = 921,600 pixels; a header declaring more than this is either
+/// wrong or not a mouth cloud, and reading it would hold gigabytes.
+pub const MAX_VERTICES: usize = 1 << 24;
+
 /// Body encoding of a PLY file written by [`write_ply`] and [`write_ply_colored`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PlyFormat {
@@ -67,8 +72,10 @@ pub enum PlyFormat {
 /// [`IoError::Open`] / [`IoError::Read`] for operating-system failures, and [`IoError::Ply`] for
 /// a file that is not PLY, a malformed header (no `end_header`, unknown type, bad count, ...),
 /// no `vertex` element or no `x`/`y`/`z` property, a truncated body, a value that is not a
-/// number, or a body longer than the header declares. The message names the file and, where
-/// it helps, the header line, body line or element index.
+/// number, a body longer than the header declares, more than [`MAX_VERTICES`] vertices, or
+/// binary float coordinates that only make sense in the other byte order (the header's
+/// `format` line is wrong). The message names the file and, where it helps, the header line,
+/// body line or element index.
 pub fn read_ply(path: &Path) -> Result<Vec<[f32; 3]>> {
     let file = File::open(path).map_err(|e| IoError::open(path, e))?;
     let mut reader = BufReader::new(file);
@@ -84,6 +91,16 @@ pub fn read_ply(path: &Path) -> Result<Vec<[f32; 3]>> {
             )
         })?;
     let xyz = header.elements[vertex_index].xyz_indices(path)?;
+    let declared = header.elements[vertex_index].count;
+    if declared > MAX_VERTICES {
+        return Err(IoError::ply(
+            path,
+            format!(
+                "header declares {declared} vertices, more than the {MAX_VERTICES} this reader \
+                 accepts (a D405 frame has at most 921600 pixels)"
+            ),
+        ));
+    }
     let mut body = Body {
         path,
         header: &header,
@@ -639,7 +656,13 @@ impl Body<'_> {
         let path = self.path;
         let big_endian = self.header.encoding == Encoding::BinaryBigEndian;
         let mut buf = [0u8; 8];
+        let mut byte_order = ByteOrderCheck::default();
         for (ei, element) in self.header.elements.iter().enumerate() {
+            if element.properties.is_empty() {
+                // Zero-width records occupy no bytes: nothing to read, however large the count
+                // (a loop over a count of 2^64 - 1 would never end).
+                continue;
+            }
             let truncated = |got: usize| {
                 IoError::ply(
                     path,
@@ -650,11 +673,20 @@ impl Body<'_> {
                     ),
                 )
             };
-            // Reads one scalar; `Ok(None)` at end of file.
-            let mut scalar = |reader: &mut dyn BufRead, ty: Scalar| -> Result<Option<f64>> {
+            // Reads one scalar; `Ok(None)` at end of file. With `swapped`, also what the same
+            // bytes mean in the other byte order.
+            let mut scalar = |reader: &mut dyn BufRead,
+                              ty: Scalar,
+                              swapped: Option<&mut f64>|
+             -> Result<Option<f64>> {
                 let b = &mut buf[..ty.size_bytes()];
                 match reader.read_exact(b) {
-                    Ok(()) => Ok(Some(ty.decode(b, big_endian))),
+                    Ok(()) => {
+                        if let Some(other) = swapped {
+                            *other = ty.decode(b, !big_endian);
+                        }
+                        Ok(Some(ty.decode(b, big_endian)))
+                    }
                     Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => Ok(None),
                     Err(e) => Err(IoError::read(path, e)),
                 }
@@ -664,15 +696,22 @@ impl Body<'_> {
                 for (pi, property) in element.properties.iter().enumerate() {
                     match property.kind {
                         Kind::Scalar(ty) => {
-                            let v = scalar(reader, ty)?.ok_or_else(|| truncated(i))?;
-                            if ei == self.vertex_index {
-                                if let Some(axis) = self.xyz.iter().position(|&x| x == pi) {
-                                    xyz[axis] = v as f32;
+                            let axis = (ei == self.vertex_index)
+                                .then(|| self.xyz.iter().position(|&x| x == pi))
+                                .flatten();
+                            let mut other = 0.0;
+                            let check = axis.is_some() && !ty.is_integer();
+                            let v = scalar(reader, ty, check.then_some(&mut other))?
+                                .ok_or_else(|| truncated(i))?;
+                            if let Some(axis) = axis {
+                                xyz[axis] = v as f32;
+                                if check {
+                                    byte_order.add(v, other);
                                 }
                             }
                         }
                         Kind::List { count, item } => {
-                            let n = scalar(reader, count)?.ok_or_else(|| truncated(i))?;
+                            let n = scalar(reader, count, None)?.ok_or_else(|| truncated(i))?;
                             if n < 0.0 {
                                 return Err(IoError::ply(
                                     path,
@@ -705,7 +744,63 @@ impl Body<'_> {
                 format!("{extra} bytes after the last element (header counts too small?)"),
             ));
         }
+        if byte_order.looks_swapped() {
+            let (declared, other) = if big_endian {
+                ("binary_big_endian", "binary_little_endian")
+            } else {
+                ("binary_little_endian", "binary_big_endian")
+            };
+            return Err(IoError::ply(
+                path,
+                format!(
+                    "the coordinates look byte-swapped: {} of {} x/y/z values are NaN, infinite \
+                     or of absurd magnitude read as {declared} (the header's format), {} read as \
+                     {other}; is the header's 'format' line wrong?",
+                    byte_order.implausible, byte_order.values, byte_order.implausible_swapped
+                ),
+            ));
+        }
         Ok(())
+    }
+}
+
+/// Largest coordinate magnitude taken as plausible by [`ByteOrderCheck`], mm (1,000 km).
+const PLAUSIBLE_MAX_ABS: f64 = 1.0e9;
+/// Smallest nonzero coordinate magnitude taken as plausible by [`ByteOrderCheck`], mm.
+const PLAUSIBLE_MIN_ABS: f64 = 1.0e-30;
+/// Fewest float coordinates [`ByteOrderCheck`] judges (a handful of values proves nothing).
+const BYTE_ORDER_MIN_VALUES: u64 = 30;
+
+/// Tells a body written in the other byte order than its header says: floats read with the
+/// wrong byte order turn into NaN, infinities and magnitudes like 1e-35 or 1e+30 about half
+/// of the time, while the same bytes read the other way are ordinary numbers. A cloud whose
+/// invalid points are NaN (PCL's organised clouds) is not taken for one: NaN read the other
+/// way is a subnormal, implausible too.
+#[derive(Debug, Default)]
+struct ByteOrderCheck {
+    values: u64,
+    implausible: u64,
+    implausible_swapped: u64,
+}
+
+impl ByteOrderCheck {
+    fn plausible(v: f64) -> bool {
+        let a = v.abs();
+        v == 0.0 || (PLAUSIBLE_MIN_ABS..=PLAUSIBLE_MAX_ABS).contains(&a)
+    }
+
+    fn add(&mut self, declared: f64, swapped: f64) {
+        self.values += 1;
+        self.implausible += u64::from(!Self::plausible(declared));
+        self.implausible_swapped += u64::from(!Self::plausible(swapped));
+    }
+
+    /// At least a quarter of the values implausible as declared, and at most a tenth as many
+    /// the other way.
+    fn looks_swapped(&self) -> bool {
+        self.values >= BYTE_ORDER_MIN_VALUES
+            && 4 * self.implausible >= self.values
+            && 10 * self.implausible_swapped <= self.implausible
     }
 }
 
@@ -1152,5 +1247,97 @@ mod tests {
             .starts_with(&format!("{}: cannot open", p.display())));
         let e = write_ply(&dir.path("no/such/dir.ply"), &[], PlyFormat::Ascii).unwrap_err();
         assert!(matches!(e, IoError::Create { .. }), "{e:?}");
+    }
+
+    fn xyz_header(n: usize, format: &str) -> String {
+        format!(
+            "ply\nformat {format} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n\
+             property float z\nend_header\n"
+        )
+    }
+
+    /// Mouth-like coordinates with full mantissas (as deprojection produces), mm.
+    fn mouth_points(n: usize) -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|i| {
+                let t = i as f32 * 0.731;
+                [
+                    20.0 * t.cos() + 0.013 * t,
+                    12.0 * t.sin() - 3.3,
+                    301.7 + 0.37 * t.sin(),
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_empty_element_with_a_huge_count_is_read_past_at_once() {
+        let dir = TestDir::new("ply-zero-width");
+        // A record without properties takes no bytes: 2^64 - 1 of them is no body at all, and
+        // reading must not loop over the count.
+        let header = "ply\nformat binary_little_endian 1.0\nelement junk 18446744073709551615\n\
+                      element vertex 1\nproperty float x\nproperty float y\nproperty float z\n\
+                      end_header\n";
+        let mut b = Bin::new(header, false);
+        b.f32(1.0).f32(2.0).f32(3.0);
+        let t0 = std::time::Instant::now();
+        assert_eq!(
+            read_ply(&dir.file("z.ply", &b.bytes)).unwrap(),
+            vec![[1.0, 2.0, 3.0]]
+        );
+        assert!(t0.elapsed() < std::time::Duration::from_secs(5));
+    }
+
+    #[test]
+    fn more_vertices_than_the_limit_are_refused_before_reading() {
+        let dir = TestDir::new("ply-too-many");
+        let text = xyz_header(MAX_VERTICES + 1, "binary_little_endian");
+        let msg = err(read_ply(&dir.file("big.ply", text.as_bytes())));
+        assert!(
+            msg.contains(&format!("header declares {} vertices", MAX_VERTICES + 1)),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn a_body_in_the_other_byte_order_is_reported_as_byte_swapped() {
+        let dir = TestDir::new("ply-swapped");
+        let points = mouth_points(200);
+        for (declared, written_big) in
+            [("binary_big_endian", false), ("binary_little_endian", true)]
+        {
+            let mut b = Bin::new(&xyz_header(points.len(), declared), written_big);
+            for p in &points {
+                b.f32(p[0]).f32(p[1]).f32(p[2]);
+            }
+            let msg = err(read_ply(&dir.file(&format!("{declared}.ply"), &b.bytes)));
+            assert!(msg.contains("the coordinates look byte-swapped"), "{msg}");
+            assert!(
+                msg.contains(&format!("read as {declared} (the header's format)")),
+                "{msg}"
+            );
+            // Written as declared, the same points read back exactly.
+            let mut b = Bin::new(&xyz_header(points.len(), declared), !written_big);
+            for p in &points {
+                b.f32(p[0]).f32(p[1]).f32(p[2]);
+            }
+            assert_eq!(read_ply(&dir.file("ok.ply", &b.bytes)).unwrap(), points);
+        }
+    }
+
+    #[test]
+    fn an_organised_cloud_full_of_nan_is_not_taken_for_byte_swapped() {
+        let dir = TestDir::new("ply-nan-organised");
+        // PCL writes invalid pixels of an organised cloud as NaN points: here most of them.
+        let mut points = mouth_points(20);
+        points.extend(std::iter::repeat_n([f32::NAN; 3], 300));
+        let mut b = Bin::new(&xyz_header(points.len(), "binary_little_endian"), false);
+        for p in &points {
+            b.f32(p[0]).f32(p[1]).f32(p[2]);
+        }
+        let back = read_ply(&dir.file("o.ply", &b.bytes)).unwrap();
+        assert_eq!(back.len(), 320);
+        assert_eq!(back[..20], points[..20]);
+        assert!(back[20..].iter().all(|p| p.iter().all(|v| v.is_nan())));
     }
 }

@@ -31,6 +31,22 @@ pub enum Fault {
     Busy,
 }
 
+impl Fault {
+    /// A short, stable, snake_case name (for counts).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Fault::Timeout => "timeout",
+            Fault::BadCrc => "bad_crc",
+            Fault::TooLong => "too_long",
+            Fault::OutOfSequence(_) => "out_of_sequence",
+            Fault::Malformed { .. } => "malformed",
+            Fault::DamagedReply(_) => "damaged_reply",
+            Fault::NotConfigured => "not_configured",
+            Fault::Busy => "busy",
+        }
+    }
+}
+
 impl fmt::Display for Fault {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

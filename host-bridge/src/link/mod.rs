@@ -19,12 +19,29 @@
 //! be taken for the answer to the new one. After the last attempt the error names the
 //! exchange ([`LinkError::Timeout`], [`LinkError::Failed`]).
 //!
+//! # What is accepted
+//! Every frame is CRC-checked by the accumulator; a damaged one fails the attempt. A `Result`
+//! is only taken for the `seq` of the attempt in flight; any other answer is stale and
+//! ignored. `Configured` carries no sequence number, so [`Link::configure`] sends a `Ping` with
+//! a fresh nonce just before the `Configure` and takes a configuration answer only after that
+//! `Pong`: the device answers in order, so an answer after the `Pong` can only be the
+//! `Configure`'s. A device that answers `NotConfigured` has lost its state (a reset): the link
+//! shakes hands again (`Hello` -> `Info`, protocol checked), sends the configuration again and
+//! goes on with the next attempt; that answer costs no attempt, once per frame (the attempt the
+//! reset broke was counted), so a frame takes at most `retries + 2` attempts. [`Link::stats`] counts what was detected and retried
+//! (`docs/PROTOCOL.md`, "Faults and recovery").
+//!
 //! # Costs
 //! [`Link::traffic`] counts every byte written and read; [`FrameReport`] has the wire cost of
 //! one frame ([`FrameStats`]) and its timings.
 
 mod error;
+pub mod fault;
 mod port;
+#[cfg(unix)]
+pub mod pty;
+#[cfg(unix)]
+pub mod signal;
 #[cfg(test)]
 mod tests;
 
@@ -116,6 +133,44 @@ impl Traffic {
     }
 }
 
+/// What the link detected and did about it, since it was opened: the host's half of a fault
+/// run's figures (`mouthpose relay` counts what was injected).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LinkStats {
+    /// Frames asked for ([`Link::frame`] calls).
+    pub frames: u64,
+    /// Frames answered with a `Result` (an estimate or the kernel's typed error).
+    pub answered: u64,
+    /// Frames given up after the last attempt (the error says why).
+    pub lost: u64,
+    /// Frames (answered or lost) that took more than one attempt.
+    pub retried: u64,
+    /// Frame attempts beyond the first, in all.
+    pub retries: u64,
+    /// Failed attempts of any exchange (frame, `Configure`, `Hello`, `Ping`): every fault the
+    /// link detected.
+    pub detected: u64,
+    /// [`LinkStats::detected`] by [`Fault::kind`].
+    pub detected_by: std::collections::BTreeMap<String, u64>,
+    /// [`LinkStats::lost`] by the [`Fault::kind`] of the last attempt.
+    pub lost_by: std::collections::BTreeMap<String, u64>,
+    /// Handshakes again after the device had lost its configuration (a reset).
+    pub reconnects: u64,
+    /// Configuration answers (`Configured`, `ConfigRejected`, `Busy`) that came before the
+    /// fence's `Pong`: late answers to an abandoned `Configure`, ignored.
+    pub stale: u64,
+}
+
+impl LinkStats {
+    fn detect(&mut self, fault: Fault) {
+        self.detected += 1;
+        *self
+            .detected_by
+            .entry(fault.kind().to_string())
+            .or_default() += 1;
+    }
+}
+
 /// One frame's content.
 #[derive(Debug, Clone, Copy)]
 pub enum FrameData<'a> {
@@ -184,6 +239,7 @@ pub struct Link<T: Transport> {
     next_nonce: u32,
     info: DeviceInfo,
     setup: Option<(Intrinsics, Config)>,
+    stats: LinkStats,
 }
 
 impl<T: Transport> std::fmt::Debug for Link<T> {
@@ -224,12 +280,19 @@ impl<T: Transport> Link<T> {
                 },
             },
             setup: None,
+            stats: LinkStats::default(),
         };
         link.resync()?;
+        link.hello()?;
+        Ok(link)
+    }
+
+    /// `Hello` -> `Info`, checking the protocol version.
+    fn hello(&mut self) -> Result<(), LinkError> {
         let hello = HostMsg::Hello {
             protocol: PROTOCOL_VERSION,
         };
-        link.info = link.request("Hello", &hello, |msg| match msg {
+        self.info = self.request("Hello", &hello, |msg| match msg {
             DeviceMsg::Info(i) if i.protocol == PROTOCOL_VERSION => Step::Done(DeviceInfo {
                 protocol: i.protocol,
                 firmware: i.firmware,
@@ -245,7 +308,22 @@ impl<T: Transport> Link<T> {
             }
             _ => Step::Ignore,
         })?;
-        Ok(link)
+        Ok(())
+    }
+
+    /// After the device lost its state (a reset): hands shaken again, configuration sent again.
+    fn reconnect(&mut self) -> Result<(), LinkError> {
+        self.stats.reconnects += 1;
+        self.hello()?;
+        if let Some((k, c)) = self.setup.take() {
+            self.configure(k, c)?;
+        }
+        Ok(())
+    }
+
+    /// What the link detected and retried so far.
+    pub fn stats(&self) -> &LinkStats {
+        &self.stats
     }
 
     /// The device's `Info`.
@@ -272,6 +350,7 @@ impl<T: Transport> Link<T> {
         let msg = HostMsg::Configure { intrinsics, config };
         let mut busy = None;
         let attempts = self.options.retries + 1;
+        let mut fault = Fault::Timeout;
         for attempt in 0..attempts {
             if attempt > 0 {
                 self.resync()?;
@@ -280,37 +359,65 @@ impl<T: Transport> Link<T> {
                     self.send_msg(&HostMsg::EndFrame { seq, chunks: 0 })?;
                 }
             }
+            // The fence: answers before this Pong are not the Configure's.
+            let nonce = self.nonce();
+            self.send_msg(&HostMsg::Ping { nonce })?;
             self.send_msg(&msg)?;
+            let mut fenced = false;
+            let mut stale = 0;
             let step = self.await_step(self.deadline(0), &mut |m| match m {
+                DeviceMsg::Pong { nonce: n } if n == nonce && !fenced => {
+                    fenced = true;
+                    Step::Ignore
+                }
+                DeviceMsg::BadCrc => Step::Retry(Fault::BadCrc),
+                DeviceMsg::TooLong { .. } => Step::Retry(Fault::TooLong),
+                DeviceMsg::Malformed { tag, dropped: None } => {
+                    Step::Retry(Fault::Malformed { tag })
+                }
+                DeviceMsg::Configured
+                | DeviceMsg::ConfigRejected { .. }
+                | DeviceMsg::Busy { .. }
+                    if !fenced =>
+                {
+                    stale += 1;
+                    Step::Ignore
+                }
+                _ if !fenced => Step::Ignore,
                 DeviceMsg::Configured => Step::Done(()),
                 DeviceMsg::ConfigRejected { error } => Step::Fail(LinkError::ConfigRejected(error)),
                 DeviceMsg::Busy { seq } => {
                     busy = Some(seq);
                     Step::Retry(Fault::Busy)
                 }
-                DeviceMsg::BadCrc => Step::Retry(Fault::BadCrc),
-                DeviceMsg::Malformed { tag: 2, .. } => Step::Retry(Fault::Malformed { tag: 2 }),
                 _ => Step::Ignore,
             })?;
+            self.stats.stale += stale;
             match step {
                 Step::Done(()) => {
                     self.setup = Some((intrinsics, config));
                     return Ok(());
                 }
                 Step::Fail(e) => return Err(e),
-                Step::Retry(f) if attempt + 1 == attempts => {
-                    return Err(self.gave_up("Configure".into(), attempts, f))
+                Step::Retry(f) => {
+                    self.stats.detect(f);
+                    fault = f;
                 }
-                _ => {}
+                Step::Ignore => {}
             }
         }
-        Err(self.gave_up("Configure".into(), attempts, Fault::Timeout))
+        Err(self.gave_up("Configure".into(), attempts, fault))
+    }
+
+    fn nonce(&mut self) -> u32 {
+        let n = self.next_nonce;
+        self.next_nonce = self.next_nonce.wrapping_add(1);
+        n
     }
 
     /// Sends a `Ping` and returns the time to its `Pong`.
     pub fn ping(&mut self) -> Result<Duration, LinkError> {
-        let nonce = self.next_nonce;
-        self.next_nonce = self.next_nonce.wrapping_add(1);
+        let nonce = self.nonce();
         let t0 = Instant::now();
         self.request("Ping", &HostMsg::Ping { nonce }, |m| match m {
             DeviceMsg::Pong { nonce: n } if n == nonce => Step::Done(()),
@@ -323,18 +430,48 @@ impl<T: Transport> Link<T> {
     /// have been configured ([`Link::configure`]); if it lost its configuration (a reset), the
     /// last one is sent again.
     pub fn frame(&mut self, label: &str, data: FrameData<'_>) -> Result<FrameReport, LinkError> {
+        self.stats.frames += 1;
+        let mut attempts_made = 0;
+        let r = self.frame_attempts(label, data, &mut attempts_made);
+        let extra = u64::from(attempts_made.saturating_sub(1));
+        self.stats.retries += extra;
+        if extra > 0 {
+            self.stats.retried += 1;
+        }
+        match &r {
+            Ok(_) => self.stats.answered += 1,
+            Err(e @ (LinkError::Timeout { .. } | LinkError::Failed { .. })) => {
+                self.stats.lost += 1;
+                let why = match e {
+                    LinkError::Failed { fault, .. } => fault.kind(),
+                    _ => Fault::Timeout.kind(),
+                };
+                *self.stats.lost_by.entry(why.to_string()).or_default() += 1;
+            }
+            Err(_) => {}
+        }
+        r
+    }
+
+    fn frame_attempts(
+        &mut self,
+        label: &str,
+        data: FrameData<'_>,
+        attempts_made: &mut u32,
+    ) -> Result<FrameReport, LinkError> {
         let start = Instant::now();
-        let attempts = self.options.retries + 1;
+        let mut attempts = self.options.retries + 1;
+        let mut reset_seen = false;
         let mut buf = [0u8; MAX_FRAME_BYTES];
         let mut seq = self.next_seq;
         let mut fault = Fault::Timeout;
-        for attempt in 0..attempts {
+        let mut attempt = 0;
+        while attempt < attempts {
+            *attempts_made = attempt + 1;
             if attempt > 0 {
                 self.resync()?;
                 if fault == Fault::NotConfigured {
-                    if let Some((k, c)) = self.setup.take() {
-                        self.configure(k, c)?;
-                    }
+                    self.reconnect()?;
                 }
             }
             seq = self.next_seq;
@@ -380,10 +517,20 @@ impl<T: Transport> Link<T> {
                         wait: now - sent,
                     });
                 }
-                Step::Retry(f) => fault = f,
+                Step::Retry(f) => {
+                    self.stats.detect(f);
+                    fault = f;
+                    // Finding out that the device was reset costs no attempt, once per frame:
+                    // the attempt the reset broke has been counted already.
+                    if f == Fault::NotConfigured && !reset_seen {
+                        reset_seen = true;
+                        attempts += 1;
+                    }
+                }
                 Step::Fail(e) => return Err(e),
                 Step::Ignore => {}
             }
+            attempt += 1;
         }
         Err(self.gave_up(format!("frame {label} (seq {seq})"), attempts, fault))
     }
@@ -439,7 +586,10 @@ impl<T: Transport> Link<T> {
             match self.await_step(self.deadline(0), &mut accept)? {
                 Step::Done(r) => return Ok(r),
                 Step::Fail(e) => return Err(e),
-                Step::Retry(f) => fault = f,
+                Step::Retry(f) => {
+                    self.stats.detect(f);
+                    fault = f;
+                }
                 Step::Ignore => {}
             }
         }

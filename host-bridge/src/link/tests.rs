@@ -35,6 +35,11 @@ struct SimTransport {
     fault: Fault,
     /// Replaces the device's answer to `Hello` (to play another protocol version).
     hello_reply: Option<DeviceMsg<'static>>,
+    /// Before the first write of a message with this tag reaches the device, this reply is
+    /// put on the line (a late answer to something earlier).
+    late_reply: Option<(u32, DeviceMsg<'static>)>,
+    /// At this write, before it reaches the device, the device is reset (a new service).
+    reset_at: Option<usize>,
 }
 
 impl SimTransport {
@@ -45,6 +50,8 @@ impl SimTransport {
             writes: 0,
             fault,
             hello_reply: None,
+            late_reply: None,
+            reset_at: None,
         }
     }
     fn clean() -> Self {
@@ -69,9 +76,20 @@ impl Transport for SimTransport {
             self.to_host.extend(&f[..n]);
             return Ok(());
         }
+        if let Some((tag, reply)) = self.late_reply {
+            if host_tag(bytes) == Some(tag) {
+                let mut f = [0u8; MAX_DEVICE_FRAME_BYTES];
+                let n = encode_device(&reply, &mut f).unwrap();
+                self.to_host.extend(&f[..n]);
+                self.late_reply = None;
+            }
+        }
         let Some(delivered) = (self.fault)(i, bytes) else {
             return Ok(());
         };
+        if self.reset_at == Some(i) {
+            self.service = Service::from_storage(vec![Voxel::EMPTY; CELLS], ID);
+        }
         let to_host = &mut self.to_host;
         self.service
             .on_bytes(&delivered, &mut |r: &[u8]| to_host.extend(r));
@@ -161,19 +179,19 @@ fn clean_exchange_gives_the_kernels_result() {
 fn a_damaged_or_lost_chunk_is_sent_again() {
     let pts = cloud();
     let want = direct(&pts, &Config::default());
-    // Writes: 0x00, Hello, Configure, then BeginFrame = 3, first chunk = 4.
+    // Writes: 0x00, Hello, Ping (the fence), Configure, then BeginFrame = 4, first chunk = 5.
     for (name, fault) in [
         (
             "damaged",
             Box::new(|i: usize, b: &[u8]| {
                 let mut b = b.to_vec();
-                if i == 4 {
+                if i == 5 {
                     b[5] ^= 0x10;
                 }
                 Some(b)
             }) as Fault,
         ),
-        ("lost", Box::new(|i, b: &[u8]| (i != 5).then(|| b.to_vec()))),
+        ("lost", Box::new(|i, b: &[u8]| (i != 6).then(|| b.to_vec()))),
     ] {
         let mut link = connected(SimTransport::new(fault));
         let r = link.frame("dome", FrameData::Points(&pts)).unwrap();
@@ -288,6 +306,66 @@ fn a_device_that_was_reset_is_configured_again() {
     let r = link.frame("dome", FrameData::Points(&pts)).unwrap();
     assert_eq!(r.retries, 1);
     assert_eq!(r.outcome, direct(&pts, &Config::default()));
+}
+
+#[test]
+fn a_reset_in_the_middle_of_a_frame_costs_one_attempt() {
+    // Writes: 0x00, Hello, Ping, Configure, BeginFrame = 4, chunks from 5: the device is reset
+    // before the third chunk. With one retry the frame still gets through: the broken attempt
+    // is one, finding the reset (NotConfigured) costs none, and the link shakes hands again.
+    let mut t = SimTransport::clean();
+    t.reset_at = Some(7);
+    let mut link = Link::connect(
+        t,
+        LinkOptions {
+            retries: 1,
+            ..options()
+        },
+    )
+    .unwrap();
+    link.configure(POINTS_INTRINSICS, Config::default())
+        .unwrap();
+    let pts = cloud();
+    let r = link.frame("dome", FrameData::Points(&pts)).unwrap();
+    assert_eq!(r.outcome, direct(&pts, &Config::default()));
+    assert_eq!(r.retries, 2);
+    let s = link.stats();
+    assert_eq!(
+        (s.frames, s.answered, s.lost, s.retried, s.retries),
+        (1, 1, 0, 1, 2)
+    );
+    assert_eq!(s.reconnects, 1);
+    assert_eq!(s.detected_by.get("not_configured"), Some(&1));
+    assert_eq!(s.detected, 2, "{s:?}");
+}
+
+#[test]
+fn a_late_configured_before_the_fence_is_not_taken() {
+    // The device has the default configuration; the host asks for 2 mm voxels. That Configure
+    // is lost on the way, and a late `Configured` (of some earlier, abandoned Configure) is on
+    // the line before the fence's Pong: taking it would give results of the wrong voxel size.
+    let mut link = connected(SimTransport::clean());
+    let mut lost_one = false;
+    link.transport.fault = Box::new(move |_, b: &[u8]| {
+        if host_tag(b) == Some(2) && !lost_one {
+            lost_one = true;
+            return None;
+        }
+        Some(b.to_vec())
+    });
+    link.transport.late_reply = Some((1, DeviceMsg::Configured));
+    let config = Config {
+        voxel_mm: 2.0,
+        ..Config::default()
+    };
+    link.configure(POINTS_INTRINSICS, config).unwrap();
+    let pts = cloud();
+    let r = link.frame("dome", FrameData::Points(&pts)).unwrap();
+    assert_eq!(r.outcome, direct(&pts, &config));
+    assert_ne!(r.outcome, direct(&pts, &Config::default()));
+    let s = link.stats();
+    assert_eq!(s.stale, 1);
+    assert_eq!(s.detected_by.get("timeout"), Some(&1), "{s:?}");
 }
 
 #[test]

@@ -4,6 +4,10 @@ use std::process::{Child, ExitStatus};
 use std::thread;
 use std::time::{Duration, Instant};
 
+/// The firmware under QEMU (only some tests use it).
+#[allow(dead_code)]
+pub mod qemu;
+
 /// A child process that is killed (and reaped) when dropped.
 pub struct Guard(pub Child);
 

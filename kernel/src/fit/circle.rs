@@ -267,8 +267,9 @@ pub(crate) const EIGEN_MAX_ITER: usize = 256;
 const COINCIDENT_REL: f32 = 16.0 * f32::EPSILON;
 
 /// Minor-to-major covariance eigenvalue ratio below which points count as collinear (a minor
-/// spread under 1/1000 of the major one). f32 moment sums of exactly collinear points leave a
-/// ratio of about 1e-8; a 20 mm-radius arc must be shorter than about 1 degree to fall below.
+/// spread under 1/1000 of the major one), measured across the principal axis directly
+/// ([`Frame2::minor_ratio`]): exactly collinear points leave about 1e-12; a 20 mm-radius arc
+/// must be shorter than about 1 degree to fall below.
 const COLLINEAR_RATIO: f32 = 1.0e-6;
 
 /// Radius (in units of the RMS spread of the points) above which a circle is taken as a line.
@@ -289,11 +290,16 @@ pub(crate) struct Frame2 {
     pub(crate) count: u32,
     /// Covariance `[xx, xy, yy]` of the local points (`xx + yy = 1`).
     pub(crate) cov: [f32; 3],
+    /// Spread across the principal axis over the spread along it, measured directly (a third
+    /// pass) rather than from the covariance's determinant, whose cancellation leaves about
+    /// `sqrt(n) * f32::EPSILON` for exactly collinear points (2e-6 for 400 points at two
+    /// places: above [`COLLINEAR_RATIO`]).
+    pub(crate) minor_ratio: f32,
 }
 
 impl Frame2 {
-    /// Two passes: count, finiteness and mean (summed relative to the first point), then the
-    /// RMS radius and covariance about the mean.
+    /// Three passes: count, finiteness and mean (summed relative to the first point), then the
+    /// RMS radius and covariance about the mean, then the spread across the principal axis.
     ///
     /// Errors: [`Error::NonFiniteInput`] for a NaN/infinite coordinate (or coordinates so large,
     /// above about 1e18 mm, that their squares overflow), [`Error::TooFewPoints`] below
@@ -325,6 +331,7 @@ impl Frame2 {
             return Err(Error::NonFiniteInput);
         }
         let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
+        let points_again = points.clone();
         for p in points {
             let (dx, dy) = (p[0] - origin_mm[0], p[1] - origin_mm[1]);
             sxx += dx * dx;
@@ -343,21 +350,39 @@ impl Frame2 {
         if !spread {
             return Err(Error::Degenerate(Degeneracy::Coincident));
         }
+        // Third pass: the spread across the principal axis, directly.
+        let angle = 0.5 * libm::atan2f(2.0 * sxy, sxx - syy);
+        let (sin, cos) = (libm::sinf(angle), libm::cosf(angle));
+        let mut s_minor = 0.0f32;
+        for p in points_again {
+            let (dx, dy) = (p[0] - origin_mm[0], p[1] - origin_mm[1]);
+            let across = -dx * sin + dy * cos;
+            s_minor += across * across;
+        }
+        let s_major = (ss - s_minor).max(0.0);
+        // A minor spread within the coordinates' rounding noise is none (a short line's
+        // rounded points are off it by a good part of its length).
+        let noise = COINCIDENT_REL * reach;
+        let minor_ratio = if s_minor / n <= noise * noise {
+            0.0
+        } else if s_major > 0.0 {
+            s_minor / s_major
+        } else {
+            1.0
+        };
         Ok(Frame2 {
             origin_mm,
             scale_mm,
             inv_scale: 1.0 / scale_mm,
             count,
             cov: [sxx / ss, sxy / ss, syy / ss],
+            minor_ratio,
         })
     }
 
     /// True when the points lie (within f32 rounding) on a line; see `COLLINEAR_RATIO`.
     pub(crate) fn is_collinear(&self) -> bool {
-        let [xx, xy, yy] = self.cov;
-        let l_max = 0.5 * (xx + yy) + crate::math::hypot(0.5 * (xx - yy), xy);
-        let l_min = (xx * yy - xy * xy) / l_max;
-        let spread_2d = l_min > COLLINEAR_RATIO * l_max;
+        let spread_2d = self.minor_ratio > COLLINEAR_RATIO;
         !spread_2d
     }
 
@@ -825,6 +850,33 @@ pub(crate) mod tests {
         assert_eq!(
             refine_geometric(pts.iter().copied(), c, 5).map(|r| r.0),
             want
+        );
+    }
+
+    #[test]
+    fn many_points_at_two_places_are_collinear() {
+        // Regression (tests/tests/degenerate.rs): the covariance determinant of 400 points at
+        // two places cancels to about 2e-6 of the major spread, which passed for a 2D spread;
+        // the direct fit then drew a 36 x 17 mm ellipse through two points.
+        let pts: Vec<[f32; 2]> = (0..400)
+            .map(|i| {
+                if i % 2 == 0 {
+                    [-76.76082, 0.0]
+                } else {
+                    [-101.48772, -51.500504]
+                }
+            })
+            .collect();
+        let want = Err(Error::Degenerate(Degeneracy::Collinear));
+        assert_eq!(fit_kasa(pts.iter().copied()), want);
+        assert_eq!(fit_hyper(pts.iter().copied()), want);
+        assert_eq!(
+            crate::fit::ellipse::fit_direct(pts.iter().copied()).map(|_| ()),
+            Err(Error::Degenerate(Degeneracy::Collinear))
+        );
+        assert_eq!(
+            crate::fit::ellipse::fit_conic_paper(pts.iter().copied()).map(|_| ()),
+            Err(Error::Degenerate(Degeneracy::Collinear))
         );
     }
 

@@ -167,9 +167,10 @@ impl Ellipse2 {
     }
 }
 
-/// Wraps an axis angle (defined modulo pi) into `(-pi/2, pi/2]`.
+/// Wraps an axis angle (defined modulo pi) into `(-pi/2, pi/2]`, for any finite angle (the
+/// IEEE remainder is exact; `a - pi round(a / pi)` is not beyond about 1e7 rad).
 fn wrap_half_turn(angle_rad: f32) -> f32 {
-    let mut a = angle_rad - PI * libm::roundf(angle_rad / PI);
+    let mut a = libm::remainderf(angle_rad, PI);
     if a <= -FRAC_PI_2 {
         a += PI;
     }
@@ -1204,6 +1205,12 @@ mod tests {
             let w = wrap_half_turn(a);
             assert!(w > -FRAC_PI_2 && w <= FRAC_PI_2, "{a} -> {w}");
             assert!(angle_diff(w as f64, a as f64) < 1e-5);
+        }
+        // Found by the `fit_ellipse` fuzz target: a refinement started at 2^31 rad returned
+        // that angle unwrapped.
+        for a in [2147483648.0f32, -3.0e9, 1.0e30, -f32::MAX, 16_777_217.0] {
+            let w = wrap_half_turn(a);
+            assert!(w > -FRAC_PI_2 && w <= FRAC_PI_2, "{a} -> {w}");
         }
     }
 

@@ -47,9 +47,42 @@ pub struct PlaneFit {
     pub count: u32,
 }
 
+/// Mean squared distance of `points` from the line through `mean_mm` along the unit `axis`,
+/// mm², measured point by point. The covariance's f32 sums leave about `sqrt(n) * eps` of the
+/// largest spread in the smaller eigenvalues (1e-5 of it for 2,500 points at two places, as
+/// much as [`COLLINEAR_RATIO`] allows), so collinearity is judged on this instead.
+fn spread_across_mm2<I: Iterator<Item = [f32; 3]>>(
+    points: I,
+    mean_mm: [f32; 3],
+    axis: [f32; 3],
+) -> f32 {
+    let (mut sum, mut n) = (0.0f32, 0u32);
+    for p in points {
+        let d = sub(p, mean_mm);
+        let along = dot(d, axis);
+        let across = sub(d, geom::scale(axis, along));
+        sum += dot(across, across);
+        n += 1;
+    }
+    sum / n.max(1) as f32
+}
+
+/// Spread a cloud around `mean_mm` needs in a direction before it counts, mm²: the square of
+/// 16 f32 ulps at that distance from the camera (3.8e-4 mm at 200 mm). Below it the
+/// coordinates' own rounding makes a line (or a point) look like a plane: three points on a
+/// 3 µm segment at 200 mm are off the line by a fifth of their spread.
+fn rounding_floor_mm2(mean_mm: [f32; 3]) -> f32 {
+    let reach = libm::fabsf(mean_mm[0])
+        .max(libm::fabsf(mean_mm[1]))
+        .max(libm::fabsf(mean_mm[2]))
+        .max(1.0);
+    let r = 16.0 * f32::EPSILON * reach;
+    r * r
+}
+
 /// Total-least-squares plane through at least 3 non-collinear points.
 pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneFit, Error> {
-    let m = geom::moments(points)?;
+    let m = geom::moments(points.clone())?;
     if m.count < 3 {
         return Err(Error::TooFewPoints {
             needed: 3,
@@ -57,10 +90,15 @@ pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneF
         });
     }
     let (vals, vecs) = geom::sym_eigen3(m.cov_mm2)?;
-    if !(vals[2] > COINCIDENT_MM2) {
+    let floor = rounding_floor_mm2(m.mean_mm);
+    if !(vals[2] > COINCIDENT_MM2) || !(vals[2] > floor) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
-    if !(vals[1] > COLLINEAR_RATIO * vals[2]) {
+    let across = spread_across_mm2(points, m.mean_mm, vecs[2]);
+    if !(vals[1] > COLLINEAR_RATIO * vals[2])
+        || !(across > COLLINEAR_RATIO * vals[2])
+        || !(across > floor)
+    {
         return Err(Error::Degenerate(Degeneracy::Collinear));
     }
     let normal = towards_camera(vecs[0], m.mean_mm);
@@ -81,7 +119,7 @@ pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneF
 pub fn fit_z_regression<I: Iterator<Item = [f32; 3]> + Clone>(
     points: I,
 ) -> Result<(Plane, [f32; 3]), Error> {
-    let m = geom::moments(points)?;
+    let m = geom::moments(points.clone())?;
     if m.count < 3 {
         return Err(Error::TooFewPoints {
             needed: 3,
@@ -91,10 +129,21 @@ pub fn fit_z_regression<I: Iterator<Item = [f32; 3]> + Clone>(
     let c = m.cov_mm2;
     let det = c[0][0] * c[1][1] - c[0][1] * c[0][1];
     let spread = c[0][0] + c[1][1];
-    if !(spread > COINCIDENT_MM2) {
+    let floor = rounding_floor_mm2(m.mean_mm);
+    if !(spread > COINCIDENT_MM2) || !(spread > floor) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
-    if !(det > COLLINEAR_RATIO * spread * spread) {
+    // The x-y spread across its principal axis, measured point by point (see
+    // `spread_across_mm2`: the determinant alone cancels to noise for points at two places).
+    let angle = 0.5 * libm::atan2f(2.0 * c[0][1], c[0][0] - c[1][1]);
+    let axis = [libm::cosf(angle), libm::sinf(angle), 0.0];
+    let flat = points.map(|p| [p[0], p[1], 0.0]);
+    let mean_xy = [m.mean_mm[0], m.mean_mm[1], 0.0];
+    let across = spread_across_mm2(flat, mean_xy, axis);
+    if !(det > COLLINEAR_RATIO * spread * spread)
+        || !(across > COLLINEAR_RATIO * spread)
+        || !(across > floor)
+    {
         return Err(Error::Degenerate(Degeneracy::Collinear));
     }
     let a = (c[0][2] * c[1][1] - c[1][2] * c[0][1]) / det;
@@ -139,6 +188,40 @@ mod tests {
         let (p, abc) = fit_z_regression(tilted(n, [0.0, 0.0, 300.0])).unwrap();
         assert!(norm(sub(p.normal, n)) < 1e-4);
         assert!((abc[0] - 0.2).abs() < 1e-3 && (abc[1] - 0.1).abs() < 1e-3);
+    }
+
+    /// Found by tests/tests/degenerate.rs: 2,500 points at the two ends of a 57 mm segment
+    /// left a covariance whose middle eigenvalue was 1.3e-5 of the largest (f32 rounding of
+    /// the sums), so a plane was fitted through a line.
+    #[test]
+    fn many_points_at_two_places_are_collinear() {
+        let (a, b) = ([19.244759f32, -3.8, 185.2], [-19.2, 3.81, 214.8]);
+        let two = || (0..2501).map(move |i| if i % 2 == 0 { a } else { b });
+        assert_eq!(
+            fit_tls(two()).unwrap_err(),
+            Error::Degenerate(Degeneracy::Collinear)
+        );
+        assert_eq!(
+            fit_z_regression(two()).unwrap_err(),
+            Error::Degenerate(Degeneracy::Collinear)
+        );
+    }
+
+    /// Found by tests/tests/degenerate.rs: three points on a 3 µm segment at 200 mm, whose
+    /// f32 rounding put them off the line by a fifth of their spread.
+    #[test]
+    fn a_line_shorter_than_rounding_noise_is_collinear() {
+        let d = normalize([0.58, 0.007, 0.81]).unwrap();
+        let line = || {
+            (0..3).map(move |i| {
+                let t = (i as f32 - 1.0) * 1.6e-3;
+                [-0.00137 + t * d[0], 2.7e-7 + t * d[1], 199.9981 + t * d[2]]
+            })
+        };
+        assert_eq!(
+            fit_tls(line()).unwrap_err(),
+            Error::Degenerate(Degeneracy::Collinear)
+        );
     }
 
     #[test]

@@ -64,6 +64,16 @@ impl QuadricSurface {
     pub fn point_at(&self, u: f32, v: f32) -> [f32; 3] {
         self.frame.to_camera([u, v, self.height_mm(u, v)])
     }
+    /// Eigenvalues of the height field's Hessian `[[2 c3, c4], [c4, 2 c5]]`, ascending, 1/mm:
+    /// the principal curvatures of the surface along `frame.z` where it is nearly flat. Both
+    /// positive: a bowl opening along `+frame.z`.
+    pub fn hessian_eigenvalues(&self) -> [f32; 2] {
+        let c = &self.coeffs;
+        let (a, b, d) = (2.0 * c[3], c[4], 2.0 * c[5]);
+        let mid = 0.5 * (a + d);
+        let r = crate::math::hypot(0.5 * (a - d), b);
+        [mid - r, mid + r]
+    }
     /// Unit surface normal at local (`u`, `v`), camera frame, oriented towards the camera.
     pub fn normal_at(&self, u: f32, v: f32) -> Option<[f32; 3]> {
         let g = self.gradient(u, v);
@@ -71,6 +81,12 @@ impl QuadricSurface {
         Some(towards_camera(n, self.point_at(u, v)))
     }
 }
+
+/// RMS radius (about the frame origin, in the frame's `u`, `v`) at or below which the points
+/// are coincident, mm. An f32 ulp at 500 mm is 3e-5 mm, so a spread of 1 µm is rounding noise
+/// around one place, not a surface: scaled to unit spread it would look well conditioned and
+/// give a quadric of pure noise (found by tests/tests/degenerate.rs).
+const MIN_SPREAD_MM: f32 = 1.0e-3;
 
 /// Fits the quadric height field over `frame` to at least 6 points and reports its metrics.
 pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
@@ -92,7 +108,7 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         return Err(Error::TooFewPoints { needed: 6, got: n });
     }
     let s = crate::math::sqrt(r2_sum / n as f32);
-    if !(s > 1.0e-6) {
+    if !(s > MIN_SPREAD_MM) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
     let inv_s = 1.0 / s;
@@ -138,6 +154,12 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         let l = frame.to_local(p);
         (l[2], surface.height_mm(l[0], l[1]))
     });
+    // Coordinates so large (beyond about 1e19 mm) that the residuals' squares overflow.
+    let finite =
+        metrics.rmse_mm.is_finite() && metrics.mae_mm.is_finite() && metrics.r2.is_finite();
+    if !finite {
+        return Err(Error::NonFiniteInput);
+    }
     Ok((surface, metrics))
 }
 
@@ -245,6 +267,45 @@ mod tests {
             fit_surface(few.iter().copied(), &f).unwrap_err(),
             Error::TooFewPoints { needed: 6, got: 5 }
         );
+    }
+
+    /// Found by tests/tests/degenerate.rs: points within 1e-5 mm of one place (f32 rounding
+    /// at 200 mm), in a frame centred on them, gave an `Ok` quadric of pure noise.
+    #[test]
+    fn points_within_rounding_of_one_place_are_coincident() {
+        let c = [-6.7e-6f32, 3.7e-6, 200.0];
+        let f = Frame::from_normal(c, [-0.67, -0.28, -0.69], [1.0, 0.0, 0.0]).unwrap();
+        let jitter = (0..200).map(|i| {
+            let j = (i as f32 * 0.618).fract() - 0.5;
+            [
+                c[0] + 2e-5 * j,
+                c[1] - 1e-5 * j * j,
+                c[2] + 1.5e-5 * (i % 3) as f32,
+            ]
+        });
+        assert_eq!(
+            fit_surface(jitter, &f).unwrap_err(),
+            Error::Degenerate(Degeneracy::Coincident)
+        );
+    }
+
+    /// Found by the `fit_quadric` fuzz target: finite but huge coordinates gave an `Ok` fit
+    /// with an infinite RMSE.
+    #[test]
+    fn residuals_too_large_to_square_are_non_finite_input() {
+        let f = camera_frame([0.0; 3]);
+        // A checkerboard of heights +-1e27 mm: finite coefficients, residuals whose squares
+        // overflow f32.
+        let pts = (0..36).map(|i| {
+            let (u, v) = ((i % 6) as f32, (i / 6) as f32);
+            let w = if (i % 6 + i / 6) % 2 == 0 {
+                1.0e27
+            } else {
+                -1.0e27
+            };
+            [u, v, w]
+        });
+        assert_eq!(fit_surface(pts, &f).unwrap_err(), Error::NonFiniteInput);
     }
 
     #[test]

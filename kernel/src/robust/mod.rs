@@ -473,9 +473,25 @@ pub(crate) fn estimate(
             if source == StateSource::Given && state::classify(&r.evidence) != state {
                 flags |= QualityFlags::STATE_MISMATCH;
             }
+            // A given opening whose inside is lip surface is none (auto mode takes such a
+            // mouth for closed): the contour went round something else, a bowl of cavity
+            // points or the crests of closed lips. Measured on the synthetic scenes, every
+            // such estimate was 8-75 degrees off.
+            let filled = source == StateSource::Given && interior_filled(cells, &a, &r.curve);
+            if filled {
+                flags |= QualityFlags::STATE_MISMATCH;
+            }
             let mut sink = contour_sink;
             let reborrow = sink.as_mut().map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
-            match open_estimate(cells, &a, r, (state, source), flags, counts, reborrow) {
+            let open = open_estimate(cells, &a, r, (state, source), flags, counts, reborrow).map(
+                |mut e| {
+                    if filled {
+                        e.quality.score *= Quality::DISTRUST_FACTOR;
+                    }
+                    e
+                },
+            );
+            match open {
                 // In auto mode an opening that cannot be fitted is taken for a closed mouth.
                 Err(Error::Degenerate(_)) if source == StateSource::Auto => {
                     closed_estimate(cells, &a, source, flags, counts, sink)
@@ -554,6 +570,9 @@ fn open_estimate(
         }
     };
     let x_dir = f.dir_to_camera([axis.0, axis.1, 0.0]);
+    // Outward at the centre itself: the outer border's normal was oriented at another point,
+    // which at a grazing angle can lie on the other side of the line of sight.
+    let normal = towards_camera(normal, centre);
     let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoContour))?;
     if let Some(sink) = contour_sink {
         r.contour.iter().for_each(|p| sink(f.to_camera(p)));
@@ -693,6 +712,8 @@ fn closed_estimate(
             .ok_or(Error::Degenerate(Degeneracy::NoSurface))?,
     };
     let x_dir = f.dir_to_camera([1.0, slope, 0.0]);
+    // Outward at the centre itself (see `open_estimate`).
+    let normal = towards_camera(normal, centre);
     let pose = Pose::new(centre, normal, x_dir).ok_or(Error::Degenerate(Degeneracy::NoSurface))?;
     // Balance of lip points above and below the lip line: a spoon hiding one lip leaves the
     // fit one-sided.
@@ -722,11 +743,20 @@ fn closed_estimate(
     if m.rmse_mm > 1.5 {
         flags |= QualityFlags::HIGH_RESIDUAL;
     }
+    // `frame.z` points towards the camera: lips bulge towards it (a negative Hessian); a
+    // surface curving towards the camera in every direction is a bowl, the oral cavity.
+    let concave = a.surface.hessian_eigenvalues()[0] > Quality::CONCAVE_MIN_CURVATURE_PER_MM;
+    if concave {
+        flags |= QualityFlags::CONCAVE;
+    }
     let mut score = (balance / 0.6).clamp(0.0, 1.0)
         * (1.5 - 0.5 * m.rmse_mm).clamp(0.2, 1.0)
         * ((coverage - 0.3) / 0.5).clamp(0.2, 1.0);
     if line.is_none() {
         score *= 0.5;
+    }
+    if concave {
+        score *= Quality::DISTRUST_FACTOR;
     }
     if flags & QualityFlags::INCONSISTENT != 0 {
         score *= INCONSISTENT_SCORE_FACTOR;
