@@ -73,6 +73,9 @@ impl Intrinsics {
     }
 }
 
+/// Mask bytes [`deproject_row`] tests for "all unmasked" at once.
+const MASK_SKIP: usize = 16;
+
 /// Deprojects one image row: calls `sink` with every pixel whose mask byte is nonzero and whose
 /// depth count is nonzero (zero depth = no measurement). Returns (masked pixels, valid pixels).
 ///
@@ -92,16 +95,29 @@ pub fn deproject_row(
     }
     let v = f32::from(row);
     let (mut masked, mut valid) = (0u32, 0u32);
-    for (u, (&d, &m)) in depth.iter().zip(mask).enumerate() {
-        if m == 0 {
+    // A mouth mask covers a few percent of a frame: runs of MASK_SKIP unmasked pixels are
+    // skipped with one OR over their mask bytes (vectorised on hosts), not pixel by pixel.
+    for (chunk, (mask_chunk, depth_chunk)) in mask
+        .chunks(MASK_SKIP)
+        .zip(depth.chunks(MASK_SKIP))
+        .enumerate()
+    {
+        if mask_chunk.iter().fold(0u8, |any, &m| any | m) == 0 {
             continue;
         }
-        masked += 1;
-        if d == 0 {
-            continue;
+        let u0 = chunk * MASK_SKIP;
+        for (i, (&d, &m)) in depth_chunk.iter().zip(mask_chunk).enumerate() {
+            if m == 0 {
+                continue;
+            }
+            masked += 1;
+            if d == 0 {
+                continue;
+            }
+            valid += 1;
+            let u = (u0 + i) as f32;
+            sink(intrinsics.deproject(u, v, f32::from(d) * intrinsics.depth_unit_mm));
         }
-        valid += 1;
-        sink(intrinsics.deproject(u as f32, v, f32::from(d) * intrinsics.depth_unit_mm));
     }
     Ok((masked, valid))
 }
@@ -177,6 +193,46 @@ mod tests {
         assert_eq!(n, 2);
         assert_eq!(got[0][2], 300.0);
         assert_eq!(got[1][2], 200.0);
+    }
+
+    #[test]
+    fn row_emits_every_masked_pixel_in_order_across_skipped_runs() {
+        // Masked pixels scattered over a full-width row, with long unmasked runs between them
+        // and one in the last, partial chunk: the same points, in order, as pixel by pixel.
+        let k = d405();
+        let w = usize::from(k.width);
+        let mut mask = [0u8; 848];
+        let mut depth = [0u16; 848];
+        for (u, (m, d)) in mask.iter_mut().zip(depth.iter_mut()).enumerate() {
+            *d = 2000 + u as u16;
+            if u % 37 == 5 || (100..140).contains(&u) || u == w - 1 {
+                *m = 1;
+            }
+        }
+        depth[110] = 0;
+        let mut got = [[0.0f32; 3]; 848];
+        let mut n = 0;
+        let r = deproject_row(&k, 7, &depth, &mask, |p| {
+            got[n] = p;
+            n += 1;
+        })
+        .unwrap();
+        let mut want = 0;
+        let mut masked = 0;
+        for u in 0..w {
+            if mask[u] == 0 {
+                continue;
+            }
+            masked += 1;
+            if depth[u] == 0 {
+                continue;
+            }
+            let p = k.deproject(u as f32, 7.0, f32::from(depth[u]) * k.depth_unit_mm);
+            assert_eq!(got[want], p, "pixel {u}");
+            want += 1;
+        }
+        assert_eq!(r, (masked, want as u32));
+        assert_eq!(n, want);
     }
 
     #[test]
