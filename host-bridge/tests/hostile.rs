@@ -1377,3 +1377,21 @@ fn eval_with_a_corrupt_truth_file_names_it() {
         .expect_status(FATAL)
         .says(&[&t.display().to_string(), "not a mouthpose-truth/1 file"]);
 }
+
+#[test]
+fn fit_with_a_corrupt_truth_file_still_fits_and_warns_naming_it() {
+    let s = Scratch::new("fit-truth");
+    let scene = s.scene("open_none_0000");
+    let t = s.file(
+        "open_none_0000/truth.json",
+        b"{\"format\": \"mouthpose-truth/1\", \"state\":",
+    );
+    let run = mouthpose(&[OsString::from("fit"), scene.into_os_string()]);
+    run.expect_status(0)
+        .says(&["warning", &t.display().to_string()]);
+    assert!(
+        !run.stdout.contains("\n  truth "),
+        "no truth line without a readable truth:\n{}",
+        run.stdout
+    );
+}

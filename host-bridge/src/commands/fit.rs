@@ -111,6 +111,7 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         let mut contour = Vec::new();
         let (result, timing) =
             run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
+        let truth = spec.scene_dir().and_then(scene_truth);
         if let Some(paths) = &mut figures {
             let message = result
                 .as_ref()
@@ -124,9 +125,6 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     message: &message,
                 },
             };
-            let truth = spec
-                .scene_dir()
-                .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok());
             let cloud = run::points_of(&input, &config);
             let path = paths.path_for(index, &name);
             figure(path, &name, &cloud, &contour, fig, truth.as_ref())?;
@@ -142,10 +140,7 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     };
                     crate::export::write(&path, &run::points_of(&input, &config), &e, &contour)?;
                 }
-                let truth = spec
-                    .scene_dir()
-                    .and_then(|d| Truth::read(&d.join(SCENE_TRUTH)).ok())
-                    .map(|t| truth::errors(&e, &t));
+                let truth = truth.as_ref().map(|t| truth::errors(&e, t));
                 if args.json {
                     writeln!(
                         out,
@@ -204,4 +199,20 @@ fn numbered(path: &std::path::Path, index: usize) -> std::path::PathBuf {
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
     path.with_file_name(format!("{stem}-{index}{ext}"))
+}
+
+/// A scene directory's truth, if it has one. A truth file that exists but cannot be read is
+/// said on stderr (the estimate itself does not need it, so the input still runs).
+fn scene_truth(dir: &std::path::Path) -> Option<Truth> {
+    let path = dir.join(SCENE_TRUTH);
+    if !path.exists() {
+        return None;
+    }
+    match Truth::read(&path) {
+        Ok(t) => Some(t),
+        Err(e) => {
+            eprintln!("mouthpose: warning: {e:#} (no error against the truth for this input)");
+            None
+        }
+    }
 }
