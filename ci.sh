@@ -8,6 +8,7 @@
 #   ./ci.sh unit     cargo test for the whole workspace (includes the QEMU end-to-end test)
 #   ./ci.sh demo     the README demo: mouthpose fit on the bundled samples
 #   ./ci.sh firmware the STM32F405 firmware: fmt, clippy, build, qemu-selftest.sh under QEMU
+#   ./ci.sh fuzz     every cargo-fuzz target (fuzz/, nightly) built and run for 30 s each
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -96,6 +97,15 @@ firmware() {
 }
 # ---- end firmware ----------------------------------------------------------------------------
 
+# ---- fuzz: fuzz/ (own workspace, nightly cargo fuzz) -------------------------------------------
+# scripts/fuzz.sh installs cargo-fuzz and the nightly toolchain when missing, builds every
+# target, runs each for FUZZ_SECONDS (default 30) on a scratch copy of its committed corpus, and
+# fails on any crash, panic, leak, out-of-memory or slow input (saved in fuzz/artifacts/).
+fuzz() {
+    log "fuzz: every target for ${FUZZ_SECONDS:-30} s (scripts/fuzz.sh smoke)"
+    timeout 2400 scripts/fuzz.sh smoke "${FUZZ_SECONDS:-30}"
+}
+
 demo() {
     log "demo: mouthpose fit samples/*"
     cargo run --release --locked -p mouthpose -- fit samples/*/
@@ -108,6 +118,7 @@ case "${1:-test}" in
     unit) unit; summary ;;
     demo) demo ;;
     firmware) setup; firmware ;;
-    test) setup; check; mcu; unit; firmware; demo; summary ;;
-    *) echo "usage: $0 [test|setup|check|mcu|unit|demo|firmware]" >&2; exit 2 ;;
+    fuzz) fuzz ;;
+    test) setup; check; mcu; unit; firmware; fuzz; demo; summary ;;
+    *) echo "usage: $0 [test|setup|check|mcu|unit|demo|firmware|fuzz]" >&2; exit 2 ;;
 esac
