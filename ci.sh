@@ -102,6 +102,12 @@ firmware() {
 # target, runs each for FUZZ_SECONDS (default 30) on a scratch copy of its committed corpus, and
 # fails on any crash, panic, leak, out-of-memory or slow input (saved in fuzz/artifacts/).
 fuzz() {
+    log "fuzz: rustfmt and clippy (fuzz/ is its own workspace)"
+    (
+        cd fuzz
+        timeout 300 cargo fmt -- --check
+        timeout 900 cargo clippy --all-targets --locked -- -D warnings
+    )
     log "fuzz: every target for ${FUZZ_SECONDS:-30} s (scripts/fuzz.sh smoke)"
     timeout 2400 scripts/fuzz.sh smoke "${FUZZ_SECONDS:-30}"
 }

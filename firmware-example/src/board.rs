@@ -13,8 +13,11 @@
 //! 921,600 baud 8N1 from APB2 = 84 MHz: BRR = 0x5B (5 + 11/16), 923,077 baud, +0.16 %.
 //! Reception is interrupt driven: the `USART1` handler moves each byte into a
 //! [`RX_QUEUE_BYTES`]-byte SPSC queue, so a frame that arrives while the kernel is busy with
-//! the previous one waits there (4 KiB = 44 ms at 921,600 baud) instead of overrunning the
-//! one-byte data register. Transmission is blocking (polled TXE).
+//! the previous one waits there (1 KiB, the largest wire frame: 11 ms at 921,600 baud)
+//! instead of overrunning the one-byte data register. The host sends nothing while the device
+//! computes a result (it waits for it), so the queue only has to absorb the bytes that arrive
+//! while one chunk is decoded and pushed into the grid (under 1 ms). Transmission is blocking
+//! (polled TXE).
 
 use core::cell::RefCell;
 use core::sync::atomic::{AtomicU32, Ordering};
@@ -33,7 +36,7 @@ pub const PCLK2_HZ: u32 = 84_000_000;
 /// The host link's baud rate.
 pub const BAUD: u32 = 921_600;
 /// Size of the RX queue's storage; it holds one byte less (`heapless::spsc`).
-pub const RX_QUEUE_BYTES: usize = 4096;
+pub const RX_QUEUE_BYTES: usize = 1024;
 
 /// BRR for oversampling by 16: `(mantissa, fraction)` of `pclk / (16 * baud)`, rounded to the
 /// nearest 1/16.

@@ -14,7 +14,7 @@
 //! Under QEMU the mode is the semihosting command line (`cargo run --release -- bench 8`).
 //!
 //! Memory: the 80 KiB voxel grid (4,096 cells by default, [`GRID_CELLS`]), the service's
-//! buffers and the 4 KiB RX queue are zero-initialised statics (`.bss`); the stack has the
+//! buffers and the 1 KiB RX queue are zero-initialised statics (`.bss`); the stack has the
 //! bottom 32 KiB of SRAM to itself, so that an overflow faults (`memory.x`).
 #![no_std]
 #![no_main]

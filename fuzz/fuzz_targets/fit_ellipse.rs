@@ -51,10 +51,10 @@ fn assert_ellipse(what: &str, e: &Ellipse2, pts: &[[f32; 2]]) {
     );
     for p in pts.iter().take(8) {
         let d = e.signed_distance_mm(*p);
-        // Finite unless the point is huge or an axis's square underflows f32 (below 1e-18 mm:
-        // the foot-point solver divides by a² and b²; reported, not a realistic ellipse).
-        let far =
-            p.iter().any(|v| v.abs() > 1e15) || e.semi_major_mm > 1e15 || e.semi_minor_mm < 1e-18;
+        // Finite unless the point or the ellipse is huge (a flattened one, its semi-minor
+        // axis down to a subnormal, is measured as its segment:
+        // `corpus/fit_ellipse/regression_distance_axis_1e-38`).
+        let far = p.iter().any(|v| v.abs() > 1e15) || e.semi_major_mm > 1e15;
         assert!(
             d.is_finite() || far,
             "{what}: distance of {p:?} is {d}: {e:?}"

@@ -18,7 +18,6 @@ use libfuzzer_sys::fuzz_target;
 use mouthpose_fuzz::check::assert_estimate;
 use mouthpose_fuzz::input::{cloud, depth_ramp, Item, PipelineInput, PointIn};
 use mouthpose_kernel::error::ConfigError;
-use mouthpose_kernel::estimate::Mode;
 use mouthpose_kernel::pipeline::{validate_config, Estimator};
 use mouthpose_kernel::state::{StatePolicy, StateSource};
 use mouthpose_kernel::voxel::Voxel;
@@ -117,8 +116,7 @@ fuzz_target!(|input: PipelineInput| {
     match est.finish() {
         Ok(e) => {
             assert_eq!(stats.dropped_full, 0, "an estimate from an overflowed grid");
-            let given = matches!(config.state, StatePolicy::Given(_));
-            assert_estimate(&e, pushed, given || config.mode == Mode::Paper);
+            assert_estimate(&e, pushed);
             assert_eq!(e.mode, config.mode);
             if let StatePolicy::Given(s) = config.state {
                 assert_eq!((e.state, e.state_source), (s, StateSource::Given), "{e:?}");

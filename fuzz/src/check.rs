@@ -73,7 +73,7 @@ pub fn assert_frame(what: &str, f: &Frame) {
 
 /// Everything in an `Ok` estimate is finite and in range, its model matches its state, and
 /// its point counts only shrink from stage to stage.
-pub fn assert_estimate(e: &Estimate, pushed: u32, strict_conic: bool) {
+pub fn assert_estimate(e: &Estimate, pushed: u32) {
     let p = &e.pose;
     assert!(finite(p.centre_mm), "pose centre {e:?}");
     assert!(
@@ -85,12 +85,9 @@ pub fn assert_estimate(e: &Estimate, pushed: u32, strict_conic: bool) {
     let r = p.rotation();
     assert!(r.iter().all(|row| finite(*row)), "rotation {e:?}");
     assert!(finite(p.euler_zyx_rad()), "euler {e:?}");
-    // Closed is a quadric, an opening a conic. Which conic follows the state when the state is
-    // given (`strict_conic`); in auto mode the robust pipeline picks the model from its first
-    // contour round and reports the state of its second, which can fall on the other side of
-    // the open/half-open threshold (a kernel inconsistency reported in docs/RELIABILITY.md;
-    // `corpus/pipeline/regression_auto_half_open_with_circle`).
-    let conic_matches = |circle: bool| !strict_conic || circle == (e.state == MouthState::Open);
+    // Closed is a quadric, half-open an ellipse, open a circle, in every mode and state policy
+    // (auto mode once broke this: `corpus/pipeline/regression_auto_half_open_with_circle`).
+    let conic_matches = |circle: bool| circle == (e.state == MouthState::Open);
     match (&e.model, e.state) {
         (Model::Quadric(q), MouthState::Closed) => {
             assert_frame("quadric frame", &q.frame);

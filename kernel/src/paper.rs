@@ -61,10 +61,28 @@ pub(crate) fn estimate(
     let (state, source, evidence) = match policy {
         StatePolicy::Given(s) => (s, StateSource::Given, StateEvidence::default()),
         StatePolicy::Auto => {
-            let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, None)?;
-            (r.state, StateSource::Auto, r.evidence)
+            let (s, evidence) = auto_state(cells, counts)?;
+            (s, StateSource::Auto, evidence)
         }
     };
+    estimate_in_state(cells, (state, source, evidence), counts)
+}
+
+/// The robust mode's state and its evidence. Never inlined, nor is [`estimate_in_state`]:
+/// their frames come one after the other, not one under the other.
+#[inline(never)]
+fn auto_state(cells: &[Voxel], counts: PointCounts) -> Result<(MouthState, StateEvidence), Error> {
+    let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, None)?;
+    Ok((r.state, r.evidence))
+}
+
+/// The paper's fit for a known state.
+#[inline(never)]
+fn estimate_in_state(
+    cells: &[Voxel],
+    (state, source, evidence): (MouthState, StateSource, StateEvidence),
+    counts: PointCounts,
+) -> Result<Estimate, Error> {
     let pts = || cells.iter().map(|c| c.centroid_mm());
     let n = cells.len() as u32;
     let quality = paper_quality(cells);

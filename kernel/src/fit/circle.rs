@@ -191,7 +191,8 @@ where
 /// one trial step and costs at most one pass over `points` (per point: one `hypot`, a 3x3
 /// normal-equation update, about 15 multiply-adds) plus a 3x3 Cholesky solve; two extra passes
 /// set up the centring frame and evaluate `initial`. Stops after `max_iter` trial steps, when
-/// the cost decrease or the step becomes negligible, or when the damping exceeds its cap; the
+/// the cost decrease (below 1e-4 of the cost) or the step becomes negligible, or after four
+/// failed trial steps in a row; the
 /// best circle so far is returned (never an error for hitting the cap). If no step improves on
 /// `initial` (including `max_iter == 0`), `initial` is returned bit for bit.
 ///
@@ -542,8 +543,14 @@ const LM_LAMBDA_START: f32 = 1.0e-3;
 const LM_LAMBDA_MIN: f32 = 1.0e-9;
 /// Damping above which the search gives up (no descent direction left at f32 precision).
 const LM_LAMBDA_MAX: f32 = 1.0e8;
-/// Converged when an accepted step lowers the cost by less than this fraction.
-const LM_REL_COST_TOL: f32 = 1.0e-6;
+/// Converged when an accepted step lowers the cost by less than this fraction. At 1e-4 the
+/// parameters are within about 1 % of the residuals' RMS of the optimum (the cost is quadratic
+/// there): micrometres for lip contours, far below the depth noise; smaller fractions only
+/// chase f32 rounding.
+const LM_REL_COST_TOL: f32 = 1.0e-4;
+/// Gives up after this many trial steps in a row fail to lower the cost (the damping has then
+/// grown 10,000-fold: at f32 precision there is no descent left to find).
+const LM_MAX_REJECTS_IN_A_ROW: u32 = 4;
 /// Converged when an accepted step is shorter than this (local units, parameters are O(1)).
 const LM_STEP_TOL: f32 = 1.0e-6;
 /// Floor for the damped diagonal, relative to the largest diagonal entry of `JᵀJ`, so that an
@@ -567,6 +574,7 @@ where
     let mut params = start;
     let mut improved = false;
     let mut lambda = LM_LAMBDA_START;
+    let mut rejects_in_a_row = 0;
     for _ in 0..max_iter {
         // `cost` is finite (checked by `eval`); zero means an exact fit.
         if cur.cost <= 0.0 {
@@ -592,6 +600,7 @@ where
                 params = x;
                 cur = ne;
                 improved = true;
+                rejects_in_a_row = 0;
                 lambda = (lambda * 0.1).max(LM_LAMBDA_MIN);
                 if rel_drop < LM_REL_COST_TOL || s.norm() < LM_STEP_TOL * (1.0 + params.norm()) {
                     break;
@@ -599,7 +608,8 @@ where
             }
             None => {
                 lambda *= 10.0;
-                if lambda > LM_LAMBDA_MAX {
+                rejects_in_a_row += 1;
+                if lambda > LM_LAMBDA_MAX || rejects_in_a_row >= LM_MAX_REJECTS_IN_A_ROW {
                     break;
                 }
             }

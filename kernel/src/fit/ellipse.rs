@@ -312,8 +312,8 @@ where
 /// each) plus a 5x5 normal-equation update (20 multiply-adds), then one 5x5 Cholesky solve.
 /// Two extra passes set up the frame and evaluate `initial`.
 ///
-/// Stops after `max_iter` trial steps, when the cost decrease or the step becomes negligible,
-/// or when the damping exceeds its cap, and returns the best ellipse so far with its RMS
+/// Stops after `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the
+/// step becomes negligible, or after four failed trial steps in a row, and returns the best ellipse so far with its RMS
 /// orthogonal residual in millimetres (hitting the cap is not an error). Only steps that lower
 /// the cost are taken; if none does (including `max_iter == 0`), `initial` is returned bit for
 /// bit. On a (near) circle the angle is unidentifiable and is held by the damping.
@@ -422,6 +422,9 @@ struct FootPoint {
 /// [`FOOT_POINT_ITERATIONS`]; starts at `t = pi/4`.
 fn foot_point_local(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
     let (px, py) = (libm::fabsf(pu), libm::fabsf(pv));
+    if b < FLAT_ASPECT * a {
+        return foot_point_on_segment(a, b, pu, pv);
+    }
     let (mut tx, mut ty) = (FRAC_1_SQRT_2, FRAC_1_SQRT_2);
     let k = a * a - b * b;
     for _ in 0..FOOT_POINT_ITERATIONS {
@@ -447,8 +450,9 @@ fn foot_point_local(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
     }
     let u = libm::copysignf(a * tx, pu);
     let v = libm::copysignf(b * ty, pv);
-    // Gradient of u²/a² + v²/b² at the foot point.
-    let (gu, gv) = (u / (a * a), v / (b * b));
+    // Gradient of u²/a² + v²/b² at the foot point, (tx/a, ty/b), times a·b: no division, so
+    // it stays finite when b² underflows (a semi-minor axis below ~1e-19 mm).
+    let (gu, gv) = (libm::copysignf(b * tx, pu), libm::copysignf(a * ty, pv));
     let g = crate::math::hypot(gu, gv);
     let (nu, nv) = if g > 0.0 {
         (gu / g, gv / g)
@@ -461,6 +465,35 @@ fn foot_point_local(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
         nu,
         nv,
         signed_distance: nu * (pu - u) + nv * (pv - v),
+    }
+}
+
+/// Below this ratio of semi-minor to semi-major axis the ellipse is taken for its major-axis
+/// segment: the evolute iteration loses its accuracy there (its steps divide by `b`) and `b²`
+/// can underflow, while the segment is within `b` of the ellipse everywhere.
+const FLAT_ASPECT: f32 = 1e-3;
+
+/// The foot point of an ellipse flatter than [`FLAT_ASPECT`], as on its segment `[-a, a]` of
+/// the major axis: exact to within `b`. The normal is the segment's (along the minor axis,
+/// towards the point) between the ends and radial beyond them; the sign is that of the
+/// point's offset from the ellipse's own boundary (negative strictly inside it).
+fn foot_point_on_segment(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
+    let u = pu.clamp(-a, a);
+    let (du, dv) = (pu - u, pv);
+    let d = crate::math::hypot(du, dv);
+    let (nu, nv) = if d > 0.0 {
+        (du / d, dv / d)
+    } else {
+        (0.0, libm::copysignf(1.0, pv))
+    };
+    // The ellipse's half-height over u: b sqrt(1 - u²/a²), itself below b.
+    let half = b * crate::math::sqrt((1.0 - (u / a) * (u / a)).max(0.0));
+    FootPoint {
+        u,
+        v: libm::copysignf(half, pv),
+        nu,
+        nv,
+        signed_distance: if du == 0.0 { libm::fabsf(pv) - half } else { d },
     }
 }
 
@@ -788,6 +821,40 @@ mod tests {
             }
         }
         println!("distance_mm worst error {worst:.2e} x semi-major");
+    }
+
+    /// An ellipse flattened to a segment (semi-minor axis down to a subnormal, where b²
+    /// underflows): the distance stays finite and at most the distance to the centre plus
+    /// the semi-major axis, and at least the distance to the segment [-a, a] minus 1e-3 mm.
+    /// (Found by the `fit_ellipse` fuzzer: `corpus/fit_ellipse/regression_distance_axis_1e-38`.)
+    #[test]
+    fn distance_to_a_flattened_ellipse_is_finite() {
+        for b in [1e-2f32, 1e-10, 1e-19, 1e-25, 1e-38, 1e-44] {
+            let e = Ellipse2 {
+                centre_mm: [3.0, -2.0],
+                semi_major_mm: 10.0,
+                semi_minor_mm: b,
+                angle_rad: 0.4,
+            };
+            let (s, c) = libm::sincosf(0.4);
+            for (u, v) in [
+                (0.0, 0.0),
+                (5.0, 0.5),
+                (-12.0, 3.0),
+                (0.0, -7.0),
+                (10.0, 0.0),
+            ] {
+                let p = [3.0 + c * u - s * v, -2.0 + s * u + c * v];
+                let d = e.signed_distance_mm(p);
+                let segment = libm::hypotf((libm::fabsf(u) - 10.0).max(0.0), v);
+                assert!(d.is_finite(), "b {b:e} at ({u}, {v}): {d}");
+                assert!(
+                    libm::fabsf(d) <= libm::hypotf(u, v) + 10.0 + 1e-3
+                        && libm::fabsf(d) >= segment - b - 1e-3,
+                    "b {b:e} at ({u}, {v}): {d} vs segment {segment}"
+                );
+            }
+        }
     }
 
     /// Noiseless full ellipses 390 mm from the origin, several orientations: both algebraic

@@ -89,10 +89,56 @@ impl QuadricSurface {
 const MIN_SPREAD_MM: f32 = 1.0e-3;
 
 /// Fits the quadric height field over `frame` to at least 6 points and reports its metrics.
+///
+/// Cost: three passes over `points` (count and spread, normal equations, residuals).
 pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     points: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, FitMetrics), Error> {
+    let (surface, n, mean_height_mm) = solve_surface(points.clone(), frame)?;
+    let (mut ss_res, mut ss_tot, mut abs_sum) = (0.0f32, 0.0f32, 0.0f32);
+    for p in points {
+        let l = frame.to_local(p);
+        let r = l[2] - surface.height_mm(l[0], l[1]);
+        ss_res += r * r;
+        abs_sum += libm::fabsf(r);
+        ss_tot += (l[2] - mean_height_mm) * (l[2] - mean_height_mm);
+    }
+    let nf = n as f32;
+    let metrics = FitMetrics {
+        rmse_mm: crate::math::sqrt(ss_res / nf),
+        mae_mm: abs_sum / nf,
+        r2: if ss_tot > 0.0 {
+            1.0 - ss_res / ss_tot
+        } else {
+            0.0
+        },
+        count: n,
+    };
+    // Coordinates so large (beyond about 1e19 mm) that the residuals' squares overflow.
+    let finite =
+        metrics.rmse_mm.is_finite() && metrics.mae_mm.is_finite() && metrics.r2.is_finite();
+    if !finite {
+        return Err(Error::NonFiniteInput);
+    }
+    Ok((surface, metrics))
+}
+
+/// [`fit_surface`] without the metrics: two passes over `points`. For the intermediate fits of
+/// an iteratively reweighted search, whose metrics nobody reads.
+pub fn fit_surface_only<I: Iterator<Item = [f32; 3]> + Clone>(
+    points: I,
+    frame: &Frame,
+) -> Result<QuadricSurface, Error> {
+    solve_surface(points, frame).map(|(surface, _, _)| surface)
+}
+
+/// The least-squares quadric over `frame`, the number of points and their mean height
+/// (`frame` z, mm): two passes (count and RMS radius for scaling, then the normal equations).
+fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
+    points: I,
+    frame: &Frame,
+) -> Result<(QuadricSurface, u32, f32), Error> {
     // Pass 1: count, RMS radius for scaling, finiteness.
     let mut n = 0u32;
     let mut r2_sum = 0.0f32;
@@ -112,16 +158,47 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
     let inv_s = 1.0 / s;
-    // Pass 2: normal equations in scaled coordinates.
-    let mut ata = Matrix6::<f32>::zeros();
+    // Pass 2: normal equations in scaled coordinates. `AᵀA` over the rows
+    // `[1, u, v, u², uv, v²]` holds only the 15 moments `Σ uᵃ vᵇ` with `a + b <= 4`; they are
+    // accumulated once each (15 multiply-adds per point instead of 36).
+    let mut m = [0.0f32; 15];
     let mut atb = Vector6::<f32>::zeros();
-    for p in points.clone() {
+    for p in points {
         let l = frame.to_local(p);
-        let (u, v) = (l[0] * inv_s, l[1] * inv_s);
-        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
-        ata += row * row.transpose();
-        atb += row * l[2];
+        let (u, v, z) = (l[0] * inv_s, l[1] * inv_s, l[2]);
+        let (uu, uv, vv) = (u * u, u * v, v * v);
+        let terms = [
+            1.0,
+            u,
+            v,
+            uu,
+            uv,
+            vv,
+            uu * u,
+            uu * v,
+            u * vv,
+            vv * v,
+            uu * uu,
+            uu * uv,
+            uu * vv,
+            uv * vv,
+            vv * vv,
+        ];
+        for (acc, t) in m.iter_mut().zip(terms) {
+            *acc += t;
+        }
+        for (acc, t) in atb.iter_mut().zip(&terms[..6]) {
+            *acc += t * z;
+        }
     }
+    // Exponents (a, b) of the row's six monomials; moment (a, b) is m[d (d + 1) / 2 + b] with
+    // d = a + b (the order of `terms` above).
+    const EXP: [(usize, usize); 6] = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)];
+    let ata = Matrix6::<f32>::from_fn(|i, j| {
+        let (a, b) = (EXP[i].0 + EXP[j].0, EXP[i].1 + EXP[j].1);
+        let d = a + b;
+        m[d * (d + 1) / 2 + b]
+    });
     let trace = ata.trace();
     let chol = ata
         .cholesky()
@@ -150,17 +227,9 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         frame: *frame,
         coeffs,
     };
-    let metrics = metrics(points, |p| {
-        let l = frame.to_local(p);
-        (l[2], surface.height_mm(l[0], l[1]))
-    });
-    // Coordinates so large (beyond about 1e19 mm) that the residuals' squares overflow.
-    let finite =
-        metrics.rmse_mm.is_finite() && metrics.mae_mm.is_finite() && metrics.r2.is_finite();
-    if !finite {
-        return Err(Error::NonFiniteInput);
-    }
-    Ok((surface, metrics))
+    // atb[0] is the sum of the heights (the design matrix's first column is all ones).
+    let mean_height_mm = atb[0] / n as f32;
+    Ok((surface, n, mean_height_mm))
 }
 
 /// RMSE, MAE and R² of `(actual, fitted)` pairs produced by `pair` for every point.

@@ -4,13 +4,18 @@
 //! The surface residuals are binned on a grid of [`U_BINS`] x [`V_BINS`] cells of 2 mm x 1 mm
 //! (u along the mouth width, v across it) around the lip points' centroid; in each u column
 //! the lip line is the v cell of lowest mean residual, if it dips at least [`MIN_DIP_MM`] below
-//! the cells [`DIP_SPAN`] mm either side. Memory: `U_BINS * V_BINS * 8` bytes (~ 6 KiB).
+//! the cells [`DIP_SPAN`] mm either side. The columns are binned in [`U_STRIPS`] strips, one pass
+//! over the cells each. Memory: `U_BINS / U_STRIPS * V_BINS * 6` bytes (2.8 KiB) of stack.
 
 use crate::fit::quadric::QuadricSurface;
 use crate::geom::Frame;
 use crate::voxel::Voxel;
 
 const U_BINS: usize = 40;
+/// The u columns are binned in this many strips, one pass over the cells each.
+const U_STRIPS: usize = 2;
+const STRIP_COLUMNS: usize = U_BINS / U_STRIPS;
+const _: () = assert!(U_BINS % U_STRIPS == 0);
 const V_BINS: usize = 24;
 const U_BIN_MM: f32 = 2.0;
 const V_BIN_MM: f32 = 1.0;
@@ -28,7 +33,9 @@ pub(crate) struct LipLine {
     pub slope: f32,
 }
 
-/// Finds the lip line; `None` when fewer than 3 columns show a groove.
+/// Finds the lip line; `None` when fewer than 3 columns show a groove. Never inlined: its
+/// binning grid must not sit in the caller's frame while the caller traces the outer border.
+#[inline(never)]
 pub(crate) fn lip_line(
     cells: &[Voxel],
     is_surface: impl Fn([f32; 3]) -> bool,
@@ -36,54 +43,65 @@ pub(crate) fn lip_line(
     surface: &QuadricSurface,
     centroid: [f32; 2],
 ) -> Option<LipLine> {
-    let mut sum = [[0.0f32; V_BINS]; U_BINS];
-    let mut cnt = [[0u32; V_BINS]; U_BINS];
     let u0 = centroid[0] - U_BINS as f32 * U_BIN_MM * 0.5;
     let v0 = centroid[1] - V_BINS as f32 * V_BIN_MM * 0.5;
-    for c in cells {
-        let p = c.centroid_mm();
-        if !is_surface(p) {
-            continue;
-        }
-        let l = frame.to_local(p);
-        let (fu, fv) = ((l[0] - u0) / U_BIN_MM, (l[1] - v0) / V_BIN_MM);
-        if !(fu >= 0.0 && fv >= 0.0 && fu < U_BINS as f32 && fv < V_BINS as f32) {
-            continue;
-        }
-        let (iu, iv) = (fu as usize, fv as usize);
-        sum[iu][iv] += l[2] - surface.height_mm(l[0], l[1]);
-        cnt[iu][iv] += 1;
-    }
     // Groove samples: (u, v, residual).
     let mut samples = [[0.0f32; 3]; U_BINS];
     let mut ns = 0;
-    for iu in 0..U_BINS {
-        let mean = |iv: usize| {
-            if cnt[iu][iv] > 0 {
-                Some(sum[iu][iv] / cnt[iu][iv] as f32)
-            } else {
-                None
+    // The grid is binned a strip of columns at a time (one pass over the cells per strip),
+    // which divides its stack cost by the strip count.
+    for strip in 0..U_STRIPS {
+        let first = strip * STRIP_COLUMNS;
+        let mut sum = [[0.0f32; V_BINS]; STRIP_COLUMNS];
+        let mut cnt = [[0u16; V_BINS]; STRIP_COLUMNS];
+        for c in cells {
+            let p = c.centroid_mm();
+            if !is_surface(p) {
+                continue;
             }
-        };
-        let mut best: Option<(usize, f32)> = None;
-        for iv in DIP_SPAN..V_BINS - DIP_SPAN {
-            if let Some(m) = mean(iv) {
-                if best.is_none_or(|(_, b)| m < b) {
-                    best = Some((iv, m));
-                }
+            let l = frame.to_local(p);
+            let (fu, fv) = ((l[0] - u0) / U_BIN_MM, (l[1] - v0) / V_BIN_MM);
+            if !(fu >= 0.0 && fv >= 0.0 && fu < U_BINS as f32 && fv < V_BINS as f32) {
+                continue;
+            }
+            let (iu, iv) = (fu as usize, fv as usize);
+            let Some(column) = iu.checked_sub(first).filter(|&k| k < STRIP_COLUMNS) else {
+                continue;
+            };
+            // A full bin keeps the mean of its first 65,535 points.
+            if cnt[column][iv] < u16::MAX {
+                sum[column][iv] += l[2] - surface.height_mm(l[0], l[1]);
+                cnt[column][iv] += 1;
             }
         }
-        let Some((iv, m)) = best else { continue };
-        let (Some(lo), Some(hi)) = (mean(iv - DIP_SPAN), mean(iv + DIP_SPAN)) else {
-            continue;
-        };
-        if lo - m >= MIN_DIP_MM && hi - m >= MIN_DIP_MM {
-            samples[ns] = [
-                u0 + (iu as f32 + 0.5) * U_BIN_MM,
-                v0 + (iv as f32 + 0.5) * V_BIN_MM,
-                m,
-            ];
-            ns += 1;
+        for column in 0..STRIP_COLUMNS {
+            let mean = |iv: usize| {
+                if cnt[column][iv] > 0 {
+                    Some(sum[column][iv] / cnt[column][iv] as f32)
+                } else {
+                    None
+                }
+            };
+            let mut best: Option<(usize, f32)> = None;
+            for iv in DIP_SPAN..V_BINS - DIP_SPAN {
+                if let Some(m) = mean(iv) {
+                    if best.is_none_or(|(_, b)| m < b) {
+                        best = Some((iv, m));
+                    }
+                }
+            }
+            let Some((iv, m)) = best else { continue };
+            let (Some(lo), Some(hi)) = (mean(iv - DIP_SPAN), mean(iv + DIP_SPAN)) else {
+                continue;
+            };
+            if lo - m >= MIN_DIP_MM && hi - m >= MIN_DIP_MM {
+                samples[ns] = [
+                    u0 + ((first + column) as f32 + 0.5) * U_BIN_MM,
+                    v0 + (iv as f32 + 0.5) * V_BIN_MM,
+                    m,
+                ];
+                ns += 1;
+            }
         }
     }
     if ns < 3 {

@@ -11,9 +11,10 @@
 //! slice the estimate works on. Components behind the face (the oral cavity seen through an
 //! opening) stay.
 //!
-//! Bounded: at most [`MAX_CELLS`] voxels (larger clouds are left as they are), 13 binary
-//! searches per voxel. Stack: `MAX_CELLS * 3.125` bytes (12.5 KiB: the union-find array, the
-//! neighbour counts and a bit set) plus a table of [`MAX_CANDIDATES`] components.
+//! Bounded: at most [`MAX_CELLS`] voxels (larger clouds are left as they are), two sweeps over
+//! the key-sorted voxels with one pointer per neighbouring row. Stack: `MAX_CELLS * 2.125`
+//! bytes (8.5 KiB: the union-find array and a bit set) plus a table of [`MAX_CANDIDATES`]
+//! components; the 4 KiB of neighbour counts live in a frame of their own before that.
 
 use crate::fit::plane;
 use crate::voxel::Voxel;
@@ -154,25 +155,60 @@ fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
     }
 }
 
-/// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
-/// them (the face and everything behind it). `cells` must be sorted by key (as
-/// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
-/// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
-// Never inlined: its 12.8 KiB frame must be gone before the estimate's own deep frames start
-// (inlined into `Estimator::finish`, the two add up and overflow a 32 KiB MCU stack).
+/// A set of voxel indices below [`MAX_CELLS`], one bit each.
+type Bits = [u32; MAX_CELLS / 32];
+
+fn is_set(bits: &Bits, i: usize) -> bool {
+    bits[i / 32] & (1 << (i % 32)) != 0
+}
+
+/// The core voxels of `cells` (at least [`CORE_NEIGHBOURS`] occupied 26-neighbours), as a bit
+/// set. Never inlined, so that its 4 KiB of neighbour counts are off the stack before
+/// [`drop_occluders`] allocates its 8 KiB union-find array.
 #[inline(never)]
-pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
-    let n = cells.len();
-    if !voxel_on || n == 0 || n > MAX_CELLS {
-        return n;
-    }
+fn core_voxels(cells: &[Voxel]) -> Bits {
+    let n = cells.len().min(MAX_CELLS);
+    let cells = &cells[..n];
     // Occupied neighbours of every voxel (saturating at 255; 26 at most).
     let mut count = [0u8; MAX_CELLS];
     for_each_neighbour_pair(cells, |i, j| {
         count[i] = count[i].saturating_add(1);
         count[j] = count[j].saturating_add(1);
     });
-    let core = |i: usize| u32::from(count[i]) >= CORE_NEIGHBOURS;
+    let mut bits = [0u32; MAX_CELLS / 32];
+    for (i, c) in count[..n].iter().enumerate() {
+        if u32::from(*c) >= CORE_NEIGHBOURS {
+            bits[i / 32] |= 1 << (i % 32);
+        }
+    }
+    bits
+}
+
+/// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
+/// them (the face and everything behind it). `cells` must be sorted by key (as
+/// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
+/// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
+// Never inlined, nor are the two steps it calls: their 4.1 and 8.6 KiB frames must be gone
+// before the estimate's own deep frames start (inlined into `Estimator::finish`, the two add
+// up and overflow a 32 KiB MCU stack), and must not be live at the same time.
+#[inline(never)]
+pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
+    let n = cells.len();
+    if !voxel_on || n == 0 || n > MAX_CELLS {
+        return n;
+    }
+    // One bit set serves twice: the core voxels while the components are built, then the
+    // occluder voxels. The neighbour counts behind it and the union-find array live in two
+    // frames, one after the other.
+    let mut bits = core_voxels(cells);
+    split_occluders(cells, &mut bits)
+}
+
+/// [`drop_occluders`] once the core voxels are known (`bits`, which it then reuses).
+#[inline(never)]
+fn split_occluders(cells: &mut [Voxel], bits: &mut Bits) -> usize {
+    let n = cells.len();
+    let core = |i: usize| is_set(bits, i);
     let mut parent = [-1i16; MAX_CELLS];
     let mut cc = Components {
         parent: &mut parent[..n],
@@ -230,7 +266,8 @@ pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     }
     // Occluder voxels as a bit set (indices as they are now), then a partition that keeps the
     // order of the remaining voxels.
-    let mut occluder = [0u32; MAX_CELLS / 32];
+    bits.fill(0);
+    let occluder = bits;
     let mut any = false;
     for i in 0..n {
         let r = cc.root(i);
@@ -245,12 +282,11 @@ pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     if !any {
         return n;
     }
-    let is_set = |bits: &[u32], i: usize| bits[i / 32] & (1 << (i % 32)) != 0;
     let mut w = 0;
     for i in 0..n {
-        if !is_set(&occluder, i) {
+        if !is_set(occluder, i) {
             cells.swap(w, i);
-            let bw = is_set(&occluder, w);
+            let bw = is_set(occluder, w);
             // Swap the two bits as the cells were swapped.
             if bw {
                 occluder[i / 32] |= 1 << (i % 32);

@@ -185,16 +185,16 @@ pub(crate) fn trace(
             first_dist[s.sector] = s.dist_mm;
         }
     }
-    // Pass 2: the crest within the window.
-    let mut crest = [f32::NEG_INFINITY; BINS];
-    for s in samples() {
-        if s.residual_mm <= FRONT_MM && s.dist_mm <= first_dist[s.sector] + CREST_WINDOW_MM {
-            crest[s.sector] = crest[s.sector].max(s.residual_mm);
+    // Pass 2: the crest within the window. The outer border is the mask's edge: the
+    // outermost point itself, no crest (and no pass).
+    let mut crest = [f32::INFINITY; BINS];
+    if side == Side::Inner {
+        crest = [f32::NEG_INFINITY; BINS];
+        for s in samples() {
+            if s.residual_mm <= FRONT_MM && s.dist_mm <= first_dist[s.sector] + CREST_WINDOW_MM {
+                crest[s.sector] = crest[s.sector].max(s.residual_mm);
+            }
         }
-    }
-    if side == Side::Outer {
-        // The outer border is the mask's edge: the outermost point itself.
-        crest = [f32::INFINITY; BINS];
     }
     // Pass 3: the boundary-most point near the crest.
     let mut best_key = [f32::INFINITY; BINS];

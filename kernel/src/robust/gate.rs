@@ -40,8 +40,10 @@ impl DepthGate {
     pub fn contains(&self, p: [f32; 3]) -> bool {
         p[2] >= self.z_min_mm
             && p[2] <= self.z_max_mm
-            && (!self.roi_radius_mm.is_finite()
-                || norm(sub(p, self.roi_centre_mm)) <= self.roi_radius_mm)
+            && (!self.roi_radius_mm.is_finite() || {
+                let d = sub(p, self.roi_centre_mm);
+                dot(d, d) <= self.roi_radius_mm * self.roi_radius_mm
+            })
     }
 }
 
@@ -267,13 +269,22 @@ pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit
             point_mm: a,
             normal: nrm,
         };
-        let score = cells
-            .iter()
-            .step_by(stride)
-            .map(|c| c.centroid_mm())
-            .filter(|p| gate.contains(*p) && hyp.signed_distance_mm(*p).abs() < PLANE_BAND_MM)
-            .count() as u32;
-        if best.is_none_or(|(s, _)| score > s) {
+        // Scored on every `stride`-th cell; given up as soon as the cells left cannot lift it
+        // above the best so far (exact: the same hypothesis wins as with full scoring).
+        let to_beat = best.map_or(0, |(s, _)| s + 1);
+        let mut left = n.div_ceil(stride) as u32;
+        let mut score = 0u32;
+        for c in cells.iter().step_by(stride) {
+            if score + left < to_beat {
+                break;
+            }
+            left -= 1;
+            let p = c.centroid_mm();
+            if gate.contains(p) && hyp.signed_distance_mm(p).abs() < PLANE_BAND_MM {
+                score += 1;
+            }
+        }
+        if score >= to_beat && best.is_none_or(|(s, _)| score > s) {
             best = Some((score, hyp));
         }
     }

@@ -84,7 +84,10 @@ impl Analysis {
     }
 }
 
-/// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes.
+/// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes. Never
+/// inlined, so that its working memory (the depth histogram, RANSAC's samples) is off the
+/// stack before the contour and closed-mouth stages start.
+#[inline(never)]
 pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     let gate = gate::depth_gate(cells)?;
     let mut gate = gate;
@@ -110,19 +113,27 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
             .filter(|p| gate.contains(*p))
     };
     let band = gate::PLANE_BAND_MM + 1.0;
-    let (mut surface, mut metrics) = quadric::fit_surface(
+    let mut surface = quadric::fit_surface_only(
         pts().filter(|p| libm::fabsf(frame.to_local(*p)[2]) < band),
         &frame,
     )?;
     // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
-    // the inner lip wall stop pulling the lip surface back into the opening.
-    for behind in SURFACE_BEHIND_SCHEDULE_MM {
+    // the inner lip wall stop pulling the lip surface back into the opening. Only the last
+    // fit's metrics are kept.
+    const REFITS: usize = SURFACE_BEHIND_SCHEDULE_MM.len();
+    let last = SURFACE_BEHIND_SCHEDULE_MM[REFITS - 1];
+    for &behind in &SURFACE_BEHIND_SCHEDULE_MM[..REFITS - 1] {
         let s = surface;
-        (surface, metrics) = quadric::fit_surface(
+        surface = quadric::fit_surface_only(
             pts().filter(|p| (-behind..=FRONT_MM).contains(&s.residual_mm(*p))),
             &frame,
         )?;
     }
+    let s = surface;
+    let (surface, metrics) = quadric::fit_surface(
+        pts().filter(|p| (-last..=FRONT_MM).contains(&s.residual_mm(*p))),
+        &frame,
+    )?;
     let mut a = Analysis {
         gate,
         frame,
@@ -396,8 +407,9 @@ fn trace_ring(
     let ev = evidence_of(&first, a);
     let circle = circle_model.unwrap_or(state::classify(&ev) == MouthState::Open);
     // Second round in the first curve's own coordinates.
+    // (Reassigned, not shadowed: one contour on the stack, not two.)
     let norm = first.normaliser();
-    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 2.5, side);
+    contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 2.5, side);
     let (curve, rms) = fit_curve(&mut contour, circle)?;
     let evidence = if circle {
         evidence_of(&fit_once(&contour, false).unwrap_or(curve), a)
@@ -447,59 +459,95 @@ pub(crate) fn estimate(
         surface: a.surface_points,
         ..counts
     };
-    let (state, source, attempt) = match policy {
-        StatePolicy::Given(MouthState::Closed) => (MouthState::Closed, StateSource::Given, None),
-        StatePolicy::Given(s) => {
-            let r = trace_and_fit(cells, &a, Some(s == MouthState::Open))?;
-            (s, StateSource::Given, Some(r))
+    let mut sink = contour_sink;
+    let source = match policy {
+        StatePolicy::Given(MouthState::Closed) => StateSource::Given,
+        _ => {
+            let reborrow = sink.as_mut().map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
+            match opening(cells, &a, policy, flags, counts, reborrow)? {
+                Opening::Estimate(e) => return Ok(e),
+                Opening::Closed => StateSource::Auto,
+            }
         }
-        StatePolicy::Auto => match trace_and_fit(cells, &a, None) {
+    };
+    closed_estimate(cells, &a, source, flags, counts, sink)
+}
+
+/// What [`opening`] found.
+enum Opening {
+    /// An opening, estimated.
+    Estimate(Estimate),
+    /// No opening (auto mode only): a closed mouth.
+    Closed,
+}
+
+/// The opening's estimate, or (in auto mode) that there is none. Never inlined: the contours
+/// it traces and fits must be off the stack before [`closed_estimate`] traces its own.
+#[inline(never)]
+fn opening(
+    cells: &[Voxel],
+    a: &Analysis,
+    policy: StatePolicy,
+    mut flags: u16,
+    counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+) -> Result<Opening, Error> {
+    let (state, source, mut r) = match policy {
+        StatePolicy::Given(s) => {
+            let r = trace_and_fit(cells, a, Some(s == MouthState::Open))?;
+            (s, StateSource::Given, r)
+        }
+        StatePolicy::Auto => match trace_and_fit(cells, a, None) {
             Ok(r) => {
-                let s = state::classify(&r.evidence);
-                if s == MouthState::Closed || interior_filled(cells, &a, &r.curve) {
-                    (s, StateSource::Auto, None)
-                } else {
-                    (s, StateSource::Auto, Some(r))
+                // The model was chosen from the first contour round's shape; the second
+                // round's evidence can fall on the other side of the aspect threshold. An
+                // opening keeps the state its model stands for, so that a `half_open` estimate
+                // always carries an ellipse and an `open` one a circle.
+                let s = match (state::classify(&r.evidence), &r.curve) {
+                    (MouthState::HalfOpen, Curve::Circle(_)) => MouthState::Open,
+                    (MouthState::Open, Curve::Ellipse(_)) => MouthState::HalfOpen,
+                    (s, _) => s,
+                };
+                if s == MouthState::Closed || interior_filled(cells, a, &r.curve) {
+                    return Ok(Opening::Closed);
                 }
+                (s, StateSource::Auto, r)
             }
             Err(Error::Degenerate(_))
             | Err(Error::TooFewPoints { .. })
-            | Err(Error::NotConverged(_)) => (MouthState::Closed, StateSource::Auto, None),
+            | Err(Error::NotConverged(_)) => return Ok(Opening::Closed),
             Err(e) => return Err(e),
         },
     };
-    match attempt {
-        Some(r) => {
-            if source == StateSource::Given && state::classify(&r.evidence) != state {
-                flags |= QualityFlags::STATE_MISMATCH;
-            }
-            // A given opening whose inside is lip surface is none (auto mode takes such a
-            // mouth for closed): the contour went round something else, a bowl of cavity
-            // points or the crests of closed lips. Measured on the synthetic scenes, every
-            // such estimate was 8-75 degrees off.
-            let filled = source == StateSource::Given && interior_filled(cells, &a, &r.curve);
+    if source == StateSource::Given && state::classify(&r.evidence) != state {
+        flags |= QualityFlags::STATE_MISMATCH;
+    }
+    // A given opening whose inside is lip surface is none (auto mode takes such a mouth for
+    // closed): the contour went round something else, a bowl of cavity points or the crests
+    // of closed lips. Measured on the synthetic scenes, every such estimate was 8-75 degrees
+    // off.
+    let filled = source == StateSource::Given && interior_filled(cells, a, &r.curve);
+    if filled {
+        flags |= QualityFlags::STATE_MISMATCH;
+    }
+    match open_estimate(
+        cells,
+        a,
+        &mut r,
+        (state, source),
+        flags,
+        counts,
+        contour_sink,
+    ) {
+        Ok(mut e) => {
             if filled {
-                flags |= QualityFlags::STATE_MISMATCH;
+                e.quality.score *= Quality::DISTRUST_FACTOR;
             }
-            let mut sink = contour_sink;
-            let reborrow = sink.as_mut().map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
-            let open = open_estimate(cells, &a, r, (state, source), flags, counts, reborrow).map(
-                |mut e| {
-                    if filled {
-                        e.quality.score *= Quality::DISTRUST_FACTOR;
-                    }
-                    e
-                },
-            );
-            match open {
-                // In auto mode an opening that cannot be fitted is taken for a closed mouth.
-                Err(Error::Degenerate(_)) if source == StateSource::Auto => {
-                    closed_estimate(cells, &a, source, flags, counts, sink)
-                }
-                other => other,
-            }
+            Ok(Opening::Estimate(e))
         }
-        None => closed_estimate(cells, &a, source, flags, counts, contour_sink),
+        // In auto mode an opening that cannot be fitted is taken for a closed mouth.
+        Err(Error::Degenerate(_)) if source == StateSource::Auto => Ok(Opening::Closed),
+        Err(e) => Err(e),
     }
 }
 
@@ -531,7 +579,7 @@ fn interior_filled(cells: &[Voxel], a: &Analysis, curve: &Curve) -> bool {
 fn open_estimate(
     cells: &[Voxel],
     a: &Analysis,
-    mut r: ContourResult,
+    r: &mut ContourResult,
     (state, source): (MouthState, StateSource),
     mut flags: u16,
     counts: PointCounts,
@@ -546,7 +594,7 @@ fn open_estimate(
     let f = &a.frame;
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
     let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
-    let outer_normal = outer_ring_normal(cells, a);
+    let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
     // the silhouette of a near lip that hides the true edge; it is the better one for a
@@ -647,6 +695,9 @@ fn open_estimate(
     })
 }
 
+/// The closed mouth's estimate. Never inlined, so that its frame is not under
+/// [`opening`]'s.
+#[inline(never)]
 fn closed_estimate(
     cells: &[Voxel],
     a: &Analysis,
@@ -658,7 +709,11 @@ fn closed_estimate(
     let f = &a.frame;
     // The outer border of the lips lies on the skin: its plane (with the symmetric bowl term)
     // faces where the face faces, whatever the lips' own asymmetry.
-    let outer = outer_ring(cells, a);
+    let mut contour_sink = contour_sink;
+    let reborrow = contour_sink
+        .as_mut()
+        .map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
+    let outer = outer_border(cells, a, reborrow);
     let line = closed::lip_line(
         cells,
         |p| a.is_surface(p),
@@ -677,23 +732,13 @@ fn closed_estimate(
     };
     let mut coverage = if line.is_some() { 1.0 } else { 0.0 };
     let mut normal = None;
-    let mut contour_sink = contour_sink;
-    if let Some(mut o) = outer {
-        let c2 = o.curve.centre();
-        let axis = match o.curve {
-            Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
-            Curve::Circle(_) => (1.0, 0.0),
-        };
-        if let Ok((n_local, _, _)) = contour_plane(&mut o.contour, c2, axis) {
-            normal = Some(towards_camera(f.dir_to_camera(n_local), f.origin_mm));
-        }
-        coverage = o.contour.count() as f32 / BINS as f32;
-        if let Some(sink) = contour_sink.as_mut() {
-            o.contour.iter().for_each(|p| sink(f.to_camera(p)));
-        }
+    if let Some(o) = outer {
+        normal = o.normal;
+        coverage = o.coverage;
         // The mouth is symmetric left to right: the middle of the lip outline along the mouth
         // width, on the lip line.
         if let Some(l) = line {
+            let (c2, axis) = (o.centre, o.axis);
             let t = (c2[0] - l.centre[0]) * axis.0 + (c2[1] - l.centre[1]) * axis.1;
             let (u, v) = (l.centre[0] + t * axis.0, l.centre[1] + t * axis.1);
             let groove = l.centre[2] - a.surface.height_mm(l.centre[0], l.centre[1]);
@@ -795,21 +840,6 @@ fn closed_estimate(
     })
 }
 
-/// The normal of the outer lip border's plane (with the bowl terms), camera frame.
-fn outer_ring_normal(cells: &[Voxel], a: &Analysis) -> Option<[f32; 3]> {
-    let mut o = outer_ring(cells, a)?;
-    let c2 = o.curve.centre();
-    let axis = match o.curve {
-        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
-        Curve::Circle(_) => (1.0, 0.0),
-    };
-    let (n_local, _, _) = contour_plane(&mut o.contour, c2, axis).ok()?;
-    Some(towards_camera(
-        a.frame.dir_to_camera(n_local),
-        a.frame.origin_mm,
-    ))
-}
-
 /// Largest plausible semi-axis of a lip outline, mm.
 const OUTER_MAX_SEMI_MM: f32 = 40.0;
 /// Smallest plausible semi-minor axis of a lip outline, mm.
@@ -817,19 +847,60 @@ const OUTER_MIN_SEMI_MM: f32 = 4.0;
 /// Farthest the outline's centre may lie from the lip points' centroid, mm.
 const OUTER_MAX_OFFSET_MM: f32 = 12.0;
 
+/// What the outer lip border tells, when it looks like a lip outline (see [`outer_border`]).
+#[derive(Debug, Clone, Copy)]
+struct OuterBorder {
+    /// Normal of its plane (with the bowl terms), camera frame, towards the camera; `None`
+    /// when that plane cannot be fitted.
+    normal: Option<[f32; 3]>,
+    /// Centre of the fitted outline, lip frame (mm).
+    centre: [f32; 2],
+    /// Direction of the outline's major axis in the lip frame (cos, sin).
+    axis: (f32, f32),
+    /// Fraction of the angular bins traced.
+    coverage: f32,
+}
+
 /// The outer lip border, traced and fitted, if it looks like a lip outline: at least half of
 /// it traced (an occluder hides the rest), a plausible size, centred on the lips. A border
-/// fitted to a short arc can put its centre anywhere; such a border is not used.
-fn outer_ring(cells: &[Voxel], a: &Analysis) -> Option<ContourResult> {
-    let o = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok()?;
-    let Curve::Ellipse(e) = o.curve else {
-        return Some(o);
+/// fitted to a short arc can put its centre anywhere; such a border is not used. Its traced
+/// points go to `contour_sink` (camera frame). Never inlined: the contour stays in this
+/// frame, and only the small [`OuterBorder`] goes back.
+#[inline(never)]
+fn outer_border(
+    cells: &[Voxel],
+    a: &Analysis,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+) -> Option<OuterBorder> {
+    let mut o = trace_ring(cells, a, Side::Outer, a.surface_centroid, Some(false)).ok()?;
+    if let Curve::Ellipse(e) = o.curve {
+        let c = a.surface_centroid;
+        let offset = crate::math::hypot(e.centre_mm[0] - c[0], e.centre_mm[1] - c[1]);
+        let plausible = 2 * o.contour.count() >= BINS
+            && e.semi_major_mm <= OUTER_MAX_SEMI_MM
+            && e.semi_minor_mm >= OUTER_MIN_SEMI_MM
+            && offset <= OUTER_MAX_OFFSET_MM;
+        if !plausible {
+            return None;
+        }
+    }
+    let centre = o.curve.centre();
+    let axis = match o.curve {
+        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+        Curve::Circle(_) => (1.0, 0.0),
     };
-    let c = a.surface_centroid;
-    let offset = crate::math::hypot(e.centre_mm[0] - c[0], e.centre_mm[1] - c[1]);
-    let plausible = 2 * o.contour.count() >= BINS
-        && e.semi_major_mm <= OUTER_MAX_SEMI_MM
-        && e.semi_minor_mm >= OUTER_MIN_SEMI_MM
-        && offset <= OUTER_MAX_OFFSET_MM;
-    plausible.then_some(o)
+    let f = &a.frame;
+    let normal = contour_plane(&mut o.contour, centre, axis)
+        .ok()
+        .map(|(n_local, _, _)| towards_camera(f.dir_to_camera(n_local), f.origin_mm));
+    let coverage = o.contour.count() as f32 / BINS as f32;
+    if let Some(sink) = contour_sink {
+        o.contour.iter().for_each(|p| sink(f.to_camera(p)));
+    }
+    Some(OuterBorder {
+        normal,
+        centre,
+        axis,
+        coverage,
+    })
 }
