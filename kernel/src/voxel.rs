@@ -71,6 +71,22 @@ impl Voxel {
     pub const fn count(&self) -> u16 {
         self.count
     }
+    /// The key as one integer that orders like the key itself (lexicographic `[x, y, z]`):
+    /// one comparison instead of three for sorting and sweeping.
+    #[inline]
+    pub const fn order_key(&self) -> u64 {
+        order_key(self.key)
+    }
+}
+
+/// [`Voxel::order_key`] of a key: each `i16` offset to `u16` (sign bit flipped), packed
+/// `x:y:z` from the high bits down.
+#[inline]
+pub(crate) const fn order_key(key: [i16; 3]) -> u64 {
+    const fn biased(k: i16) -> u64 {
+        ((k as u16) ^ 0x8000) as u64
+    }
+    (biased(key[0]) << 32) | (biased(key[1]) << 16) | biased(key[2])
 }
 
 const _: () = assert!(Voxel::SIZE_BYTES == 20);
@@ -330,7 +346,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                     w += 1;
                 }
                 cells[w..].fill(Voxel::EMPTY);
-                cells[..w].sort_unstable_by_key(|c| c.key);
+                cells[..w].sort_unstable_by_key(Voxel::order_key);
             }
             self.finalized = true;
         }
@@ -398,6 +414,27 @@ fn hash(key: [i16; 3]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn order_key_orders_like_the_key() {
+        let keys = [
+            [i16::MIN, 0, 0],
+            [-1, i16::MAX, i16::MAX],
+            [-1, 0, -1],
+            [0, i16::MIN, 5],
+            [0, -1, i16::MAX],
+            [0, 0, i16::MIN],
+            [0, 0, -1],
+            [0, 0, 0],
+            [0, 0, 1],
+            [i16::MAX, i16::MAX, i16::MAX],
+        ];
+        for a in keys {
+            for b in keys {
+                assert_eq!(order_key(a).cmp(&order_key(b)), a.cmp(&b), "{a:?} vs {b:?}");
+            }
+        }
+    }
 
     #[test]
     fn averages_points_per_voxel_in_key_order() {

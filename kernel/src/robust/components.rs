@@ -17,7 +17,7 @@
 //! components; the 4 KiB of neighbour counts live in a frame of their own before that.
 
 use crate::fit::plane;
-use crate::voxel::Voxel;
+use crate::voxel::{order_key, Voxel};
 
 /// Largest cloud (in voxels) the split runs on: the firmware's grid capacity.
 pub(crate) const MAX_CELLS: usize = 4096;
@@ -83,6 +83,15 @@ impl Components<'_> {
         }
         i
     }
+    /// Points every voxel straight at its root, so that [`Components::root`] takes one step.
+    fn flatten(&mut self) {
+        for i in 0..self.parent.len() {
+            let r = self.find(i);
+            if r != i {
+                self.parent[i] = r as i16;
+            }
+        }
+    }
     fn size(&self, root: usize) -> u32 {
         u32::from(self.parent[root].unsigned_abs())
     }
@@ -136,16 +145,14 @@ fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
             let (Some(ra), Some(rb)) = (a.checked_add(*di), b.checked_add(*dj)) else {
                 continue;
             };
-            let lo = [ra, rb, c.saturating_sub(1)];
-            while ptr[r] < n && cells[ptr[r]].key() < lo {
+            // Row (ra, rb), z from c - 1 to c + 1: one interval of packed keys.
+            let lo = order_key([ra, rb, c.saturating_sub(1)]);
+            let hi = order_key([ra, rb, c.saturating_add(1)]);
+            while ptr[r] < n && cells[ptr[r]].order_key() < lo {
                 ptr[r] += 1;
             }
             let mut q = ptr[r];
-            while q < n {
-                let k = cells[q].key();
-                if k[0] != ra || k[1] != rb || k[2] > c.saturating_add(1) {
-                    break;
-                }
+            while q < n && cells[q].order_key() <= hi {
                 if q != i {
                     f(i, q);
                 }
@@ -225,6 +232,7 @@ fn split_occluders(cells: &mut [Voxel], bits: &mut Bits) -> usize {
         }
         (false, false) => {}
     });
+    cc.flatten();
     let Some(face) = (0..n)
         .filter(|&i| cc.parent[i] < 0)
         .max_by_key(|&r| (cc.size(r), core::cmp::Reverse(r)))
