@@ -81,6 +81,10 @@ pub(crate) struct Contour {
     pub traced: [bool; BINS],
     /// Sectors left out because an occluder reached further in than the lips.
     pub occluded: u32,
+    /// Mean height (lip-frame w, mm) of the boundary-most lip point of each traced sector
+    /// relative to the traced point: where the visible lip surface ends, behind the crest the
+    /// contour follows (0 for the outer border, which has no crest).
+    pub edge_offset_mm: f32,
 }
 
 impl Contour {
@@ -176,6 +180,7 @@ pub(crate) fn trace(
     // Pass 1: the boundary-most lip point per sector, and how far in occluders reach.
     let mut first_dist = [f32::INFINITY; BINS];
     let mut first_key = [f32::INFINITY; BINS];
+    let mut first_w = [0.0f32; BINS];
     let mut front_key = [f32::INFINITY; BINS];
     for s in samples() {
         if s.residual_mm > FRONT_MM {
@@ -183,6 +188,7 @@ pub(crate) fn trace(
         } else if s.key < first_key[s.sector] {
             first_key[s.sector] = s.key;
             first_dist[s.sector] = s.dist_mm;
+            first_w[s.sector] = s.local[2];
         }
     }
     // Pass 2: the crest within the window. The outer border is the mask's edge: the
@@ -202,6 +208,7 @@ pub(crate) fn trace(
         points: [[0.0; 3]; BINS],
         traced: [false; BINS],
         occluded: 0,
+        edge_offset_mm: 0.0,
     };
     for s in samples() {
         let b = s.sector;
@@ -212,11 +219,19 @@ pub(crate) fn trace(
             out.traced[b] = true;
         }
     }
+    let (mut offset_sum, mut offset_n) = (0.0f32, 0u32);
     for b in 0..BINS {
         if out.traced[b] && front_key[b] < best_key[b] {
             out.traced[b] = false;
             out.occluded += 1;
         }
+        if out.traced[b] {
+            offset_sum += first_w[b] - out.points[b][2];
+            offset_n += 1;
+        }
+    }
+    if offset_n > 0 {
+        out.edge_offset_mm = offset_sum / offset_n as f32;
     }
     out
 }

@@ -592,7 +592,11 @@ fn open_estimate(
     };
     let (n_local, w_c, plane_metrics) = contour_plane(&mut r.contour, centre2, axis)?;
     let f = &a.frame;
-    let centre = f.to_camera([centre2[0], centre2[1], w_c]);
+    // The contour follows the lips' crest; the opening itself (and the reported centre) lies
+    // where the visible lip surface ends, behind it. Measured on the synthetic dev set, the
+    // crest put the centre 1.9 mm (half-open) and 0.8 mm (open) in front of the true one;
+    // the edge offset leaves 1.4 and 0.2 mm.
+    let centre = f.to_camera([centre2[0], centre2[1], w_c + r.contour.edge_offset_mm]);
     let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
     let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
