@@ -89,6 +89,12 @@ firmware() {
         timeout 300 cargo fmt -- --check
         timeout 900 cargo clippy --release --locked -- -D warnings
         timeout 900 cargo build --release --locked
+        # The kernel has no panic path with a formatted float: one (an `f32::clamp` on computed
+        # bounds) once pulled core::fmt's float printing in, 15 KB of flash out of the 128 KiB.
+        if grep -aq float_to_decimal_common target/thumbv7em-none-eabihf/release/mouthpose-firmware-example; then
+            echo "firmware: core::fmt float formatting is linked in: a panic message formats an f32 (look for clamp / unwrap / expect / assert in the kernel)" >&2
+            exit 1
+        fi
     )
     log "firmware: qemu-selftest.sh"
     timeout 600 firmware-example/qemu-selftest.sh

@@ -478,7 +478,8 @@ const FLAT_ASPECT: f32 = 1e-3;
 /// towards the point) between the ends and radial beyond them; the sign is that of the
 /// point's offset from the ellipse's own boundary (negative strictly inside it).
 fn foot_point_on_segment(a: f32, b: f32, pu: f32, pv: f32) -> FootPoint {
-    let u = pu.clamp(-a, a);
+    // (`max`/`min`, not `clamp`, which panics on NaN bounds: the kernel has no panic path.)
+    let u = pu.max(-a).min(a);
     let (du, dv) = (pu - u, pv);
     let d = crate::math::hypot(du, dv);
     let (nu, nv) = if d > 0.0 {
