@@ -3,8 +3,8 @@
 //!
 //! Asserts:
 //! - `reset` accepts exactly the sizes `validate_voxel_mm` accepts (and finite anchors);
-//! - point counts add up: `pushed = accepted + non_finite + out_of_range + dropped_full`, the
-//!   non-finite count is exact, and the finished cells hold `accepted` points;
+//! - point counts add up: `pushed = accepted + non_finite + out_of_range + dropped_full +
+//!   saturated`, the non-finite count is exact, and the finished cells hold `accepted` points;
 //! - outputs are finite, sorted by key without duplicates, each centroid within its voxel, and
 //!   with down-sampling off the points come back bit for bit in input order;
 //! - differential check against the `f64` reference (`mouthpose_tests::voxel`) on the points
@@ -89,7 +89,7 @@ fuzz_target!(|input: VoxelInput| {
     assert_eq!(s.non_finite as usize, pts.len() - finite.len(), "{s:?}");
     assert_eq!(
         s.pushed,
-        s.accepted + s.non_finite + s.out_of_range + s.dropped_full,
+        s.accepted + s.non_finite + s.out_of_range + s.dropped_full + s.saturated,
         "counts do not add up: {s:?}"
     );
     assert_eq!(g.check_capacity().is_err(), s.dropped_full > 0);

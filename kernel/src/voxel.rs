@@ -18,7 +18,8 @@
 //! the input. With voxel size 0 (no down-sampling) every valid point takes a cell of its own.
 //!
 //! Nothing is lost silently: points that are not finite, whose voxel index does not fit an
-//! `i16`, or that find the grid full are counted in [`GridStats`].
+//! `i16`, that find the grid full, or whose voxel already averages 65,535 points are counted in
+//! [`GridStats`].
 
 use crate::error::{ConfigError, Error};
 
@@ -98,14 +99,18 @@ const _: () = assert!(Voxel::SIZE_BYTES == 20);
 pub struct GridStats {
     /// Points offered to [`VoxelGrid::push`].
     pub pushed: u32,
-    /// Points stored in a cell (`pushed` minus the three counters below).
+    /// Points stored in a cell (`pushed` minus the four counters below).
     pub accepted: u32,
     /// Points with a NaN or infinite coordinate.
     pub non_finite: u32,
     /// Points whose voxel index does not fit in an `i16` (too far for this voxel size).
     pub out_of_range: u32,
-    /// Points dropped because the grid was full (or saturated at `u16::MAX` points per cell).
+    /// Points dropped because the grid was full (or pushed after [`VoxelGrid::finalize`]):
+    /// the cloud is truncated, and [`VoxelGrid::check_capacity`] says so.
     pub dropped_full: u32,
+    /// Points not averaged in because their voxel already held `u16::MAX` (65,535) points. The
+    /// voxel keeps the mean of its first 65,535, so the cloud is whole: not an error.
+    pub saturated: u32,
 }
 
 /// A fixed-capacity streaming voxel grid over storage `S` (an array `[Voxel; N]`, a
@@ -144,6 +149,7 @@ impl<const N: usize> VoxelGrid<[Voxel; N]> {
                 non_finite: 0,
                 out_of_range: 0,
                 dropped_full: 0,
+                saturated: 0,
             },
         }
     }
@@ -301,7 +307,8 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
             }
             if c.key == key {
                 if c.count == u16::MAX {
-                    break;
+                    self.stats.saturated += 1;
+                    return;
                 }
                 c.count += 1;
                 for a in 0..3 {
@@ -499,8 +506,29 @@ mod tests {
         let s = g.stats();
         assert_eq!(
             s.pushed,
-            s.accepted + s.non_finite + s.out_of_range + s.dropped_full
+            s.accepted + s.non_finite + s.out_of_range + s.dropped_full + s.saturated
         );
+    }
+
+    #[test]
+    fn a_saturated_voxel_keeps_its_mean_and_is_no_overflow() {
+        let mut g = VoxelGrid::<[Voxel; 4]>::new();
+        g.reset(1.0, Anchor::World).unwrap();
+        let extra = 5;
+        for i in 0..(u32::from(u16::MAX) + extra) {
+            // Two alternating points of one voxel: the mean is their midpoint.
+            g.push([0.25 + 0.5 * (i % 2) as f32, 0.5, 0.5]);
+        }
+        let s = g.stats();
+        assert_eq!(s.accepted, u32::from(u16::MAX));
+        assert_eq!(s.saturated, extra);
+        assert_eq!(s.dropped_full, 0);
+        assert_eq!(g.check_capacity(), Ok(()));
+        let cells = g.finalize();
+        assert_eq!(cells.len(), 1);
+        assert_eq!(cells[0].count(), u16::MAX);
+        let c = cells[0].centroid_mm();
+        assert!((c[0] - 0.5).abs() < 1e-3 && (c[1] - 0.5).abs() < 1e-5, "{c:?}");
     }
 
     #[test]

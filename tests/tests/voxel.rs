@@ -110,7 +110,7 @@ fn assert_same_set(kernel: &[Voxel], reference: &[RefVoxel], v: f64) -> Result<(
 }
 
 fn stats_add_up(s: GridStats) -> bool {
-    s.pushed == s.accepted + s.non_finite + s.out_of_range + s.dropped_full
+    s.pushed == s.accepted + s.non_finite + s.out_of_range + s.dropped_full + s.saturated
 }
 
 proptest! {

@@ -70,13 +70,14 @@ pub fn run(args: &VoxelArgs) -> anyhow::Result<usize> {
     io::write_ply(&args.out, &centroids, format)
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "{}: {} points -> {} voxels of {} mm ({} non-finite, {} out of range) -> {}",
+        "{}: {} points -> {} voxels of {} mm ({} non-finite, {} out of range, {} beyond a voxel's 65,535) -> {}",
         spec.name(),
         stats.pushed,
         centroids.len(),
         args.voxel_mm,
         stats.non_finite,
         stats.out_of_range,
+        stats.saturated,
         args.out.display()
     );
     Ok(centroids.len())
