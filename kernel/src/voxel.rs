@@ -528,7 +528,10 @@ mod tests {
         assert_eq!(cells.len(), 1);
         assert_eq!(cells[0].count(), u16::MAX);
         let c = cells[0].centroid_mm();
-        assert!((c[0] - 0.5).abs() < 1e-3 && (c[1] - 0.5).abs() < 1e-5, "{c:?}");
+        assert!(
+            (c[0] - 0.5).abs() < 1e-3 && (c[1] - 0.5).abs() < 1e-5,
+            "{c:?}"
+        );
     }
 
     #[test]

@@ -68,7 +68,8 @@ impl Circle2 {
 /// Exact on noiseless points; on noisy arcs it underestimates the radius and pulls the centre
 /// towards the arc (see the tests for numbers). Prefer [`fit_hyper`].
 ///
-/// Cost: three passes over `points`, no iteration.
+/// Cost: four passes over `points` (three for the centring frame, one for the moments), no
+/// iteration.
 ///
 /// # Errors
 /// [`Error::NonFiniteInput`], [`Error::TooFewPoints`] (fewer than [`MIN_POINTS`]),
@@ -111,7 +112,8 @@ where
 /// `r² = |c|² + z̄ - 2 η`. For noiseless points `η = 0` and the fit is exact; the fit has no
 /// essential bias, so it stays accurate on arcs where [`fit_kasa`] is biased.
 ///
-/// Cost: three passes over `points` plus a 4x4 Schur decomposition.
+/// Cost: four passes over `points` (three for the centring frame, one for the moments) plus a
+/// 4x4 Schur decomposition.
 ///
 /// # Errors
 /// [`Error::NonFiniteInput`], [`Error::TooFewPoints`] (fewer than [`MIN_POINTS`]),
@@ -189,12 +191,12 @@ where
 ///
 /// Returns the refined circle and the RMS orthogonal residual in millimetres. Each iteration is
 /// one trial step and costs at most one pass over `points` (per point: one `hypot`, a 3x3
-/// normal-equation update, about 15 multiply-adds) plus a 3x3 Cholesky solve; two extra passes
-/// set up the centring frame and evaluate `initial`. Stops after `max_iter` trial steps, when
-/// the cost decrease (below 1e-4 of the cost) or the step becomes negligible, or after four
-/// failed trial steps in a row; the
-/// best circle so far is returned (never an error for hitting the cap). If no step improves on
-/// `initial` (including `max_iter == 0`), `initial` is returned bit for bit.
+/// normal-equation update, about 15 multiply-adds) plus a 3x3 Cholesky solve; four extra
+/// passes set up the centring frame (three) and evaluate `initial` (one). Stops after
+/// `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the step becomes
+/// negligible, or after four failed trial steps in a row; the best circle so far is returned
+/// (never an error for hitting the cap). If no step improves on `initial` (including
+/// `max_iter == 0`), `initial` is returned bit for bit.
 ///
 /// # Errors
 /// [`Error::NonFiniteInput`] (points or `initial` not finite, or `initial` so large that its

@@ -194,8 +194,8 @@ fn wrap_half_turn(angle_rad: f32) -> f32 {
 /// among those with `4ac - b² > 0` the one with the least algebraic cost is taken. This can
 /// only be an ellipse.
 ///
-/// Cost: three passes over `points` (frame, then the 15 moments up to order four), a 3x3
-/// inverse and a 3x3 Schur decomposition.
+/// Cost: four passes over `points` (three for the centring frame, then the 15 moments up to
+/// order four), a 3x3 inverse and a 3x3 Schur decomposition.
 ///
 /// # Errors
 /// [`Error::NonFiniteInput`], [`Error::TooFewPoints`] (fewer than [`MIN_POINTS`]),
@@ -266,7 +266,8 @@ where
 /// conic translated to its centre, `f₀ = f + (d x₀ + e y₀)/2`, is used. The angle is
 /// `atan2(-b, c - a)/2` (the paper's `atan(b/(a - c))/2` up to the quadrant).
 ///
-/// Cost: three passes over `points` and a 6x6 symmetric eigen-decomposition.
+/// Cost: four passes over `points` (three for the centring frame, one for the moments) and a
+/// 6x6 symmetric eigen-decomposition.
 ///
 /// # Errors
 /// As [`fit_direct`], plus [`Error::Degenerate`]`(`[`Degeneracy::NotAnEllipse`]`)` whenever
@@ -310,7 +311,7 @@ where
 /// Cost per iteration (one trial step): one pass over `points`, per point
 /// [`FOOT_POINT_ITERATIONS`] foot-point iterations (two `hypot`, one division, about 30 flops
 /// each) plus a 5x5 normal-equation update (20 multiply-adds), then one 5x5 Cholesky solve.
-/// Two extra passes set up the frame and evaluate `initial`.
+/// Four extra passes set up the centring frame (three) and evaluate `initial` (one).
 ///
 /// Stops after `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the
 /// step becomes negligible, or after four failed trial steps in a row, and returns the best ellipse so far with its RMS
