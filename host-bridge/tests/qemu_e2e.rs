@@ -24,12 +24,13 @@
 //! When it runs, anything missing is a loud failure with the command that installs it, never
 //! a silent pass. The firmware: `MOUTHPOSE_FIRMWARE_ELF=path` uses that ELF (it must exist);
 //! otherwise the test runs `cargo build --release --locked` in `firmware-example/` itself
-//! (bounded by [`BUILD_LIMIT`]; a no-op when `ci.sh` or the script has built it already).
+//! (`common::qemu::firmware_elf`, bounded by its `BUILD_LIMIT`; a no-op when `ci.sh` or the
+//! script has built it already).
 //! For an ELF with another grid (`MOUTHPOSE_FW_GRID_CELLS=2048 cargo build --release`), set
 //! `MOUTHPOSE_E2E_CELLS=2048` too: both sides then use that capacity.
 //!
 //! # Nothing hangs
-//! QEMU runs under `timeout` ([`QEMU_LIMIT`]) in its own process group, which [`Qemu`]'s
+//! QEMU runs under `timeout` ([`QEMU_LIMIT_S`]) in its own process group, which [`Qemu`]'s
 //! `Drop` terminates (then kills); every command is bounded ([`COMMAND_LIMIT`]) and killed
 //! past its limit; every wait for output has a deadline.
 //!
@@ -46,13 +47,11 @@
 #![cfg(unix)]
 
 mod common;
+use common::qemu::{firmware_elf, Qemu};
 use common::Guard;
-use std::fs::File;
-use std::io::{BufRead, BufReader, Read, Write};
-use std::os::unix::process::CommandExt;
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
+use std::process::{Command, ExitStatus, Stdio};
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -61,69 +60,22 @@ use mouthpose_kernel::wire::{point_from_wire, point_to_wire};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_mouthpose");
-const FIRMWARE_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware-example");
-const ELF_IN_TARGET: &str = "thumbv7em-none-eabihf/release/mouthpose-firmware-example";
 /// The firmware's grid (its default build) and `fit --capacity`; `MOUTHPOSE_E2E_CELLS`
 /// overrides it for an ELF built with another `MOUTHPOSE_FW_GRID_CELLS`.
 fn cells() -> String {
     std::env::var("MOUTHPOSE_E2E_CELLS").unwrap_or_else(|_| "4096".into())
 }
 
-/// Building the firmware from scratch (dependencies included) on 2 cores takes about a minute.
-const BUILD_LIMIT: Duration = Duration::from_secs(900);
 /// QEMU's own limit (`timeout`), in case everything else fails.
 const QEMU_LIMIT_S: u32 = 600;
 /// Any one `mouthpose` command.
 const COMMAND_LIMIT: Duration = Duration::from_secs(240);
-/// Boot to `serve: USART1` (the self-test runs first).
-const BOOT_LIMIT: Duration = Duration::from_secs(60);
 /// `stream --timeout-ms`: generous, for a slow or busy CI machine (an answer normally takes
 /// well under a second under QEMU).
 const STREAM_TIMEOUT_MS: &str = "10000";
 
 const NORMAL_TOL: f64 = 1e-3;
 const CENTRE_TOL_MM: f64 = 1e-2;
-
-// ---- tools ---------------------------------------------------------------------------------
-
-/// `name` on `PATH`, or panics with how to install it.
-fn require_tool(name: &str, install: &str) -> PathBuf {
-    find_on_path(name).unwrap_or_else(|| {
-        panic!("qemu_e2e: `{name}` not found on PATH; install it with: {install}")
-    })
-}
-
-fn find_on_path(name: &str) -> Option<PathBuf> {
-    let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path)
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-}
-
-fn defmt_print() -> PathBuf {
-    if let Some(p) = std::env::var_os("DEFMT_PRINT") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.is_file(),
-            "qemu_e2e: DEFMT_PRINT={} does not exist",
-            p.display()
-        );
-        return p;
-    }
-    if let Some(p) = find_on_path("defmt-print") {
-        return p;
-    }
-    let home = std::env::var_os("CARGO_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")));
-    if let Some(p) = home
-        .map(|h| h.join("bin/defmt-print"))
-        .filter(|p| p.is_file())
-    {
-        return p;
-    }
-    panic!("qemu_e2e: defmt-print not found (PATH, ~/.cargo/bin, DEFMT_PRINT); install it with: cargo install defmt-print --locked")
-}
 
 // ---- bounded processes ---------------------------------------------------------------------
 
@@ -176,237 +128,14 @@ fn json_lines(run: &Run, what: &str) -> Vec<Value> {
         .collect()
 }
 
-// ---- the firmware --------------------------------------------------------------------------
+// ---- what each frame cost the firmware -----------------------------------------------------
 
-/// The firmware ELF: `MOUTHPOSE_FIRMWARE_ELF`, or built here.
-fn firmware_elf() -> PathBuf {
-    if let Some(p) = std::env::var_os("MOUTHPOSE_FIRMWARE_ELF") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.is_file(),
-            "qemu_e2e: MOUTHPOSE_FIRMWARE_ELF={} does not exist (build it with `cargo build --release` in firmware-example/)",
-            p.display()
-        );
-        return p;
-    }
-    let dir = Path::new(FIRMWARE_DIR)
-        .canonicalize()
-        .expect("firmware-example/ exists");
-    let target_dir = dir.join("target");
-    let timeout = require_tool("timeout", "apt-get install -y coreutils");
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mut cmd = Command::new(timeout);
-    cmd.arg("-k")
-        .arg("10")
-        .arg(BUILD_LIMIT.as_secs().to_string())
-        .arg(cargo)
-        .args(["build", "--release", "--locked", "--target-dir"])
-        .arg(&target_dir)
-        .current_dir(&dir)
-        // The host build's settings must not leak into the thumbv7em build; the test wants
-        // the default grid (its Info and `--capacity 4096`).
-        .env_remove("CARGO_TARGET_DIR")
-        .env_remove("CARGO_BUILD_TARGET_DIR")
-        .env_remove("CARGO_BUILD_TARGET")
-        .env_remove("RUSTFLAGS")
-        .env_remove("CARGO_ENCODED_RUSTFLAGS")
-        .env_remove("CARGO_BUILD_RUSTFLAGS")
-        .env_remove("MOUTHPOSE_FW_GRID_CELLS");
-    eprintln!(
-        "qemu_e2e: building the firmware (cargo build --release --locked in {})",
-        dir.display()
-    );
-    let built = run_bounded(cmd, BUILD_LIMIT + Duration::from_secs(30), "firmware build");
-    assert!(
-        built.status.success(),
-        "qemu_e2e: the firmware build failed ({}; 124 = timed out after {:?}); needs `rustup target add thumbv7em-none-eabihf`:\n{}",
-        built.status,
-        BUILD_LIMIT,
-        built.stderr
-    );
-    let elf = target_dir.join(ELF_IN_TARGET);
-    assert!(
-        elf.is_file(),
-        "qemu_e2e: the firmware build succeeded but {} is missing",
-        elf.display()
-    );
-    elf
-}
-
-/// The firmware running under QEMU in `serve` mode, with its UART on a pty. Dropping it ends
-/// QEMU's whole process group (`timeout` and QEMU) and the log decoder.
-struct Qemu {
-    pgid: u32,
-    qemu: Option<Child>,
-    decoder: Option<Child>,
-    copier: Option<thread::JoinHandle<()>>,
-    pty: String,
-    log: PathBuf,
-}
-
-impl Qemu {
-    fn boot(elf: &Path, log: PathBuf) -> Qemu {
-        let qemu = require_tool(
-            "qemu-system-arm",
-            "apt-get update && apt-get install -y qemu-system-arm",
-        );
-        let stdbuf = require_tool("stdbuf", "apt-get install -y coreutils");
-        require_tool("timeout", "apt-get install -y coreutils");
-        let decoder_bin = defmt_print();
-        let semihosting = "enable=on,target=native,arg=mouthpose-firmware-example,arg=serve";
-        let mut child = Command::new(stdbuf)
-            .arg("-oL")
-            .args(["timeout", "-k", "5", &QEMU_LIMIT_S.to_string()])
-            .arg(qemu)
-            .args([
-                "-machine",
-                "netduinoplus2",
-                "-nographic",
-                "-monitor",
-                "none",
-            ])
-            .args(["-icount", "shift=0", "-semihosting-config", semihosting])
-            .args(["-serial", "pty", "-kernel"])
-            .arg(elf)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .process_group(0)
-            .spawn()
-            .expect("qemu_e2e: cannot start QEMU");
-        let pgid = child.id();
-        let stdout = child.stdout.take().expect("QEMU stdout");
-        let mut decoder = Command::new(decoder_bin)
-            .arg("-e")
-            .arg(elf)
-            .stdin(Stdio::piped())
-            .stdout(File::create(&log).expect("create the log file"))
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("qemu_e2e: cannot start defmt-print");
-        let decoder_in = decoder.stdin.take().expect("defmt-print stdin");
-        let (tx, rx) = mpsc::channel();
-        let copier = thread::spawn(move || copy_log(stdout, decoder_in, tx));
-        let mut q = Qemu {
-            pgid,
-            qemu: Some(child),
-            decoder: Some(decoder),
-            copier: Some(copier),
-            pty: String::new(),
-            log,
-        };
-        let line = rx
-            .recv_timeout(Duration::from_secs(30))
-            .unwrap_or_else(|_| {
-                panic!("qemu_e2e: QEMU printed no `char device redirected to` line within 30 s")
-            });
-        q.pty = line
-            .split("redirected to ")
-            .nth(1)
-            .and_then(|s| s.split_whitespace().next())
-            .unwrap_or_else(|| panic!("qemu_e2e: unexpected first line from QEMU: {line:?}"))
-            .to_string();
-        assert!(
-            Path::new(&q.pty).exists(),
-            "qemu_e2e: {} does not exist",
-            q.pty
-        );
-        q.wait_for_log("serve: USART1", BOOT_LIMIT);
-        q
-    }
-
-    /// Waits until the decoded log has a line containing `needle`.
-    fn wait_for_log(&mut self, needle: &str, limit: Duration) {
-        let t0 = Instant::now();
-        loop {
-            if self.log_text().contains(needle) {
-                return;
-            }
-            if let Some(s) = self.qemu.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
-                panic!(
-                    "qemu_e2e: QEMU exited ({s}) before `{needle}`; log:\n{}",
-                    self.log_text()
-                );
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "qemu_e2e: no `{needle}` in the firmware log after {limit:?}; log:\n{}",
-                self.log_text()
-            );
-            thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// The `serve: frame` lines so far.
-    fn frame_costs(&self) -> Vec<FrameCost> {
-        self.log_text()
-            .lines()
-            .filter(|l| l.contains("serve: frame"))
-            .map(FrameCost::parse)
-            .collect()
-    }
-
-    fn signal_group(&self, signal: &str) {
-        let _ = Command::new("kill")
-            .args([signal, "--", &format!("-{}", self.pgid)])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-    }
-}
-
-impl Drop for Qemu {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.qemu.take() {
-            self.signal_group("-TERM");
-            let t0 = Instant::now();
-            while child.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5)
-            {
-                thread::sleep(Duration::from_millis(20));
-            }
-            self.signal_group("-KILL");
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-        // QEMU's stdout is closed now: the copier ends, then defmt-print sees EOF.
-        if let Some(c) = self.copier.take() {
-            let _ = c.join();
-        }
-        if let Some(mut d) = self.decoder.take() {
-            let t0 = Instant::now();
-            while d.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
-                thread::sleep(Duration::from_millis(20));
-            }
-            let _ = d.kill();
-            let _ = d.wait();
-        }
-    }
-}
-
-/// QEMU's stdout: the first line (the pty) to `first`, the rest (the defmt stream) to
-/// defmt-print.
-fn copy_log(stdout: impl Read, mut decoder: ChildStdin, first: mpsc::Sender<String>) {
-    let mut reader = BufReader::new(stdout);
-    let mut line = String::new();
-    if reader.read_line(&mut line).is_err() {
-        return;
-    }
-    let _ = first.send(line.trim_end().to_string());
-    let mut buf = [0u8; 4096];
-    loop {
-        match reader.read(&mut buf) {
-            Ok(0) | Err(_) => break,
-            Ok(n) => {
-                if decoder.write_all(&buf[..n]).is_err() {
-                    break;
-                }
-            }
-        }
-    }
+/// The `serve: frame` lines of the decoded firmware log `log`.
+fn frame_costs(log: &str) -> Vec<FrameCost> {
+    log.lines()
+        .filter(|l| l.contains("serve: frame"))
+        .map(FrameCost::parse)
+        .collect()
 }
 
 /// One `serve: frame FrameCost { seq, calls, bytes_in, bytes_out, instructions, last_call },
@@ -609,7 +338,7 @@ fn firmware_under_qemu_answers_like_fit() {
     let scene_args: Vec<String> = scenes.iter().map(|p| p.display().to_string()).collect();
     let cells = cells();
     let cells = cells.as_str();
-    let qemu = Qemu::boot(&elf, scratch.0.join("firmware.log"));
+    let qemu = Qemu::boot(&elf, scratch.0.join("firmware.log"), None, QEMU_LIMIT_S);
     eprintln!(
         "qemu_e2e: firmware {} serving on {} (booted in {:.1} s)",
         elf.display(),
@@ -750,8 +479,8 @@ fn firmware_under_qemu_answers_like_fit() {
     record(&got, "cloud");
 
     // What each frame cost the firmware.
-    let costs = qemu.frame_costs();
     let log = qemu.log_text();
+    let costs = frame_costs(&log);
     // The boot self-test's 3,000-point frame needs about 2,200 cells: a smaller grid fails it
     // (CapacityExceeded, then the firmware serves anyway), which is expected there.
     let small_grid_selftest = "ERROR selftest: FAIL kernel error CapacityExceeded";
