@@ -218,14 +218,50 @@ impl XorShift {
     }
 }
 
-/// Bounded RANSAC + TLS refinement of the lip-ring plane among the gated points.
+/// Points lying this far in front of a RANSAC plane (towards the camera) are "in front" of it,
+/// mm: beyond its inlier band plus the lips' protrusion.
+const FRONT_OF_PLANE_MM: f32 = PLANE_BAND_MM + 2.0;
+/// A surface in front of the best plane that holds at least this fraction of the best plane's
+/// inliers is the lip ring, and the best plane something behind it (mm-scale fractions of a
+/// wide-open mouth's cavity can outnumber its lips).
+const FRONT_SURFACE_SHARE: f32 = 0.3;
+
+/// Bounded RANSAC + TLS refinement of the lip-ring plane among the gated points, then the same
+/// in front of it: the lip ring is the frontmost large surface. A wide-open mouth shows a
+/// cavity floor that can hold more points than the lips (the plane with most inliers is then
+/// the cavity's); when the points in front of the best plane hold a surface of at least
+/// [`FRONT_SURFACE_SHARE`] of its inliers, that surface is taken. Bounded: two RANSAC runs.
 pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit, Error> {
+    let best = ransac_plane_among(cells, gate, |_| true)?;
+    let plane = best.plane;
+    let in_front = |p: [f32; 3]| plane.signed_distance_mm(p) > FRONT_OF_PLANE_MM;
+    let front = cells
+        .iter()
+        .map(|c| c.centroid_mm())
+        .filter(|p| gate.contains(*p) && in_front(*p))
+        .count() as f32;
+    if front < FRONT_SURFACE_SHARE * best.count as f32 {
+        return Ok(best);
+    }
+    match ransac_plane_among(cells, gate, in_front) {
+        Ok(f) if f.count as f32 >= FRONT_SURFACE_SHARE * best.count as f32 => Ok(f),
+        _ => Ok(best),
+    }
+}
+
+/// [`ransac_plane`]'s search among the gated points that `keep` accepts.
+fn ransac_plane_among(
+    cells: &[Voxel],
+    gate: &DepthGate,
+    keep: impl Fn([f32; 3]) -> bool,
+) -> Result<PlaneFit, Error> {
     let n = cells.len();
+    let usable = |p: [f32; 3]| gate.contains(p) && keep(p);
     let gated = || {
         cells
             .iter()
             .map(|c| c.centroid_mm())
-            .filter(|p| gate.contains(*p))
+            .filter(move |p| usable(*p))
     };
     let n_gated = gated().count();
     if n_gated < 12 {
@@ -240,7 +276,7 @@ pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit
     let pick = |rng: &mut XorShift| -> Option<[f32; 3]> {
         for _ in 0..16 {
             let p = cells[rng.below(n)].centroid_mm();
-            if gate.contains(p) {
+            if usable(p) {
                 return Some(p);
             }
         }
@@ -280,7 +316,7 @@ pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit
             }
             left -= 1;
             let p = c.centroid_mm();
-            if gate.contains(p) && hyp.signed_distance_mm(p).abs() < PLANE_BAND_MM {
+            if usable(p) && hyp.signed_distance_mm(p).abs() < PLANE_BAND_MM {
                 score += 1;
             }
         }
