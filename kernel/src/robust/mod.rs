@@ -25,7 +25,7 @@ use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags,
 use crate::fit::circle::{self, Circle2};
 use crate::fit::ellipse::{self, Ellipse2};
 use crate::fit::quadric::{self, FitMetrics, QuadricSurface};
-use crate::geom::{dot, normalize, towards_camera, Frame};
+use crate::geom::{dot, normalize, scale, towards_camera, Frame};
 use crate::pose::{angle_between_rad, Pose};
 use crate::state::{self, MouthState, StateEvidence, StatePolicy, StateSource};
 use crate::voxel::Voxel;
@@ -44,6 +44,11 @@ const INCONSISTENT_SCORE_FACTOR: f32 = 0.45;
 const CLOSED_MAX_CAVITY_FRACTION: f32 = 0.2;
 /// Inner-contour and outer-border normals further apart than this are inconsistent (14°).
 const INNER_OUTER_MAX_RAD: f32 = 0.2443;
+/// Weight of the outer border's normal in a half-open mouth's posture (the inner contour's
+/// gets the rest). Measured on two synthetic dev sets (71 clean half-open mouths): 1.0 gives a
+/// mean error of 2.88°, 0.8 2.36°, 0.5 3.01°, 0.0 5.72°; with poor segmentation 12.9° at 1.0,
+/// 10.6° at 0.8.
+const HALF_OPEN_OUTER_WEIGHT: f32 = 0.8;
 /// Behind-the-surface limits of the successive lip-surface refits, mm.
 const SURFACE_BEHIND_SCHEDULE_MM: [f32; 4] = [3.0, 2.0, 1.5, 1.5];
 /// Iteration cap of the geometric ellipse/circle refinements.
@@ -599,22 +604,26 @@ fn open_estimate(
     let centre = f.to_camera([centre2[0], centre2[1], w_c + r.contour.edge_offset_mm]);
     let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
     let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
+
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
     // the silhouette of a near lip that hides the true edge; it is the better one for a
-    // narrow (half-open) opening. For a round opening the two err in unrelated ways and their
-    // mean beats either. When they disagree by much, one of them followed something else
-    // (the cavity, an occluder): the estimate says so.
+    // narrow (half-open) opening, where it gets [`HALF_OPEN_OUTER_WEIGHT`]. For a round
+    // opening the two err in unrelated ways and their mean beats either. When they disagree by
+    // much, one of them followed something else (the cavity, an occluder): the estimate says
+    // so.
     let normal = match outer_normal {
         Some(o) => {
             if angle_between_rad(o, inner_normal) > INNER_OUTER_MAX_RAD {
                 flags |= QualityFlags::INCONSISTENT;
             }
-            if state == MouthState::Open {
-                normalize(crate::geom::add(o, inner_normal)).unwrap_or(o)
+            let w = if state == MouthState::Open {
+                0.5
             } else {
-                o
-            }
+                HALF_OPEN_OUTER_WEIGHT
+            };
+            let blend = crate::geom::add(scale(o, w), scale(inner_normal, 1.0 - w));
+            normalize(blend).unwrap_or(o)
         }
         None => {
             flags |= QualityFlags::PARTIAL_CONTOUR;
