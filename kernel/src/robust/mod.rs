@@ -604,7 +604,6 @@ fn open_estimate(
     let centre = f.to_camera([centre2[0], centre2[1], w_c + r.contour.edge_offset_mm]);
     let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
     let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
-
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
     // the silhouette of a near lip that hides the true edge; it is the better one for a
