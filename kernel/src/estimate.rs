@@ -108,7 +108,9 @@ impl QualityFlags {
     /// The given state disagrees with the geometry: the opening classifies as another state,
     /// or (which alone makes the estimate low) the inside of the given opening is lip surface.
     pub const STATE_MISMATCH: u16 = 1 << 6;
-    /// Two independent estimates of the facing (inner contour, outer lip border) disagree.
+    /// Two independent estimates of the facing (inner contour, outer lip border) disagree, or
+    /// the parts of the estimate contradict each other: a closed mouth with much behind its
+    /// lip surface, or with lip points behind its outer border's plane.
     pub const INCONSISTENT: u16 = 1 << 7;
     /// The posture plane is seen at a grazing angle (normal more than
     /// [`Quality::OBLIQUE_MIN_RAD`] from the line of sight): the fit is ill-conditioned, and

@@ -747,6 +747,17 @@ fn closed_estimate(
     if let Some(o) = outer {
         normal = o.normal;
         coverage = o.coverage;
+        if let Some(n) = o.normal {
+            if lips_behind_border(cells, a, n, o.offset_mm) {
+                flags |= QualityFlags::INCONSISTENT;
+                // Without an occluder, the points at or behind the border's plane (the border
+                // that was traced, the far lip's hidden one, the deep corners) hold the face's
+                // plane better than the traced border does.
+                if flags & QualityFlags::OCCLUDER == 0 {
+                    normal = back_plane_normal(cells, a, n, o.offset_mm).or(normal);
+                }
+            }
+        }
         // The mouth is symmetric left to right: the middle of the lip outline along the mouth
         // width, on the lip line.
         if let Some(l) = line {
@@ -852,6 +863,50 @@ fn closed_estimate(
     })
 }
 
+/// Lip points further than this behind the outer border's plane are behind the face, mm.
+const BEHIND_BORDER_MM: f32 = 1.0;
+/// A closed mouth whose lip points lie behind its outer border's plane in more than this
+/// fraction has a wrong border plane: lips protrude from the face. Seen from above or below,
+/// the far lip's outer border hides behind its own crest and the trace follows the crest's
+/// silhouette, which tilts the plane (by 20-45° in the synthetic failures). Measured on 100
+/// clean closed dev mouths (seed 777): above 5 % for 13 of the 17 estimates more than 10° off,
+/// for 3 of the 76 within 5°.
+const BEHIND_BORDER_MAX_FRACTION: f32 = 0.05;
+
+/// True when more than [`BEHIND_BORDER_MAX_FRACTION`] of the gated points lie more than
+/// [`BEHIND_BORDER_MM`] behind the plane `normal · p = offset_mm` (camera frame).
+fn lips_behind_border(cells: &[Voxel], a: &Analysis, normal: [f32; 3], offset_mm: f32) -> bool {
+    let (mut n, mut behind) = (0u32, 0u32);
+    for p in cells.iter().map(|c| c.centroid_mm()) {
+        if a.gate.contains(p) {
+            n += 1;
+            if dot(normal, p) < offset_mm - BEHIND_BORDER_MM {
+                behind += 1;
+            }
+        }
+    }
+    behind as f32 > BEHIND_BORDER_MAX_FRACTION * n as f32
+}
+
+/// The normal (towards the camera) of the total-least-squares plane of the gated points at or
+/// behind the plane `normal · p = offset_mm`. Measured on the 24 of 100 clean closed dev
+/// mouths (seed 777) whose lips lie behind their border's plane: 18 closer to the truth, 6
+/// further (one 34° -> 50°); mean error of all clean closed mouths of three dev sets
+/// 3.4-6.3° -> 3.4-4.7°, p95 on the 100: 29.9° -> 16.4°.
+fn back_plane_normal(
+    cells: &[Voxel],
+    a: &Analysis,
+    normal: [f32; 3],
+    offset_mm: f32,
+) -> Option<[f32; 3]> {
+    let behind = cells
+        .iter()
+        .map(|c| c.centroid_mm())
+        .filter(|p| a.gate.contains(*p) && dot(normal, *p) < offset_mm);
+    let fit = crate::fit::plane::fit_tls(behind).ok()?;
+    Some(towards_camera(fit.plane.normal, fit.plane.point_mm))
+}
+
 /// Largest plausible semi-axis of a lip outline, mm.
 const OUTER_MAX_SEMI_MM: f32 = 40.0;
 /// Smallest plausible semi-minor axis of a lip outline, mm.
@@ -871,6 +926,9 @@ struct OuterBorder {
     axis: (f32, f32),
     /// Fraction of the angular bins traced.
     coverage: f32,
+    /// Median of `normal · p` over the traced border points `p` (camera frame, mm): where the
+    /// border's plane lies along its normal (0 without a normal).
+    offset_mm: f32,
 }
 
 /// The outer lip border, traced and fitted, if it looks like a lip outline: at least half of
@@ -906,6 +964,18 @@ fn outer_border(
         .ok()
         .map(|(n_local, _, _)| towards_camera(f.dir_to_camera(n_local), f.origin_mm));
     let coverage = o.contour.count() as f32 / BINS as f32;
+    let mut offset_mm = 0.0;
+    if let Some(n) = normal {
+        let mut along = [0.0f32; BINS];
+        let mut k = 0;
+        for p in o.contour.iter() {
+            along[k] = dot(n, f.to_camera(p));
+            k += 1;
+        }
+        let along = &mut along[..k];
+        along.sort_unstable_by(f32::total_cmp);
+        offset_mm = along.get(k / 2).copied().unwrap_or(0.0);
+    }
     if let Some(sink) = contour_sink {
         o.contour.iter().for_each(|p| sink(f.to_camera(p)));
     }
@@ -914,5 +984,6 @@ fn outer_border(
         centre,
         axis,
         coverage,
+        offset_mm,
     })
 }
