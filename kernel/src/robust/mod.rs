@@ -972,8 +972,18 @@ fn outer_border(
             along[k] = dot(n, f.to_camera(p));
             k += 1;
         }
+        // Insertion sort of at most 64 values: a library sort would link another 4 KB of
+        // quicksort into the firmware for it.
         let along = &mut along[..k];
-        along.sort_unstable_by(f32::total_cmp);
+        for i in 1..along.len() {
+            let x = along[i];
+            let mut j = i;
+            while j > 0 && along[j - 1] > x {
+                along[j] = along[j - 1];
+                j -= 1;
+            }
+            along[j] = x;
+        }
         offset_mm = along.get(k / 2).copied().unwrap_or(0.0);
     }
     if let Some(sink) = contour_sink {
