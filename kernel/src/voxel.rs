@@ -92,7 +92,8 @@ pub(crate) const fn order_key(key: [i16; 3]) -> u64 {
 
 const _: () = assert!(Voxel::SIZE_BYTES == 20);
 
-/// Counters of everything that went into a grid, so that no point is lost silently.
+/// Counters of everything that went into a grid, so that no point is lost silently. Each
+/// saturates at `u32::MAX` (after 4 G points without a reset).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -244,11 +245,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
     pub fn push(&mut self, p_mm: [f32; 3]) {
         self.stats.pushed = self.stats.pushed.saturating_add(1);
         if !(p_mm[0].is_finite() && p_mm[1].is_finite() && p_mm[2].is_finite()) {
-            self.stats.non_finite += 1;
+            self.stats.non_finite = self.stats.non_finite.saturating_add(1);
             return;
         }
         if self.finalized {
-            self.stats.dropped_full += 1;
+            self.stats.dropped_full = self.stats.dropped_full.saturating_add(1);
             return;
         }
         if self.voxel_mm == 0.0 {
@@ -261,7 +262,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
     fn push_raw(&mut self, p_mm: [f32; 3]) {
         let cells = self.cells.as_mut();
         if self.len == cells.len() {
-            self.stats.dropped_full += 1;
+            self.stats.dropped_full = self.stats.dropped_full.saturating_add(1);
             return;
         }
         cells[self.len] = Voxel {
@@ -270,7 +271,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
             sum_mm: p_mm,
         };
         self.len += 1;
-        self.stats.accepted += 1;
+        self.stats.accepted = self.stats.accepted.saturating_add(1);
     }
 
     fn push_voxel(&mut self, p_mm: [f32; 3]) {
@@ -282,7 +283,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
             // floor(q) lies in the i16 range exactly when q does in [MIN, MAX + 1); this also
             // rejects NaN.
             if !(q >= f32::from(i16::MIN) && q < f32::from(i16::MAX) + 1.0) {
-                self.stats.out_of_range += 1;
+                self.stats.out_of_range = self.stats.out_of_range.saturating_add(1);
                 return;
             }
             let f = floor_in_i16_range(q);
@@ -302,19 +303,19 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                     sum_mm: rel,
                 };
                 self.len += 1;
-                self.stats.accepted += 1;
+                self.stats.accepted = self.stats.accepted.saturating_add(1);
                 return;
             }
             if c.key == key {
                 if c.count == u16::MAX {
-                    self.stats.saturated += 1;
+                    self.stats.saturated = self.stats.saturated.saturating_add(1);
                     return;
                 }
                 c.count += 1;
                 for a in 0..3 {
                     c.sum_mm[a] += rel[a];
                 }
-                self.stats.accepted += 1;
+                self.stats.accepted = self.stats.accepted.saturating_add(1);
                 return;
             }
             slot += 1;
@@ -322,7 +323,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                 slot = 0;
             }
         }
-        self.stats.dropped_full += 1;
+        self.stats.dropped_full = self.stats.dropped_full.saturating_add(1);
     }
 
     /// Turns the accumulators into centroids, packs them at the front of the storage and sorts

@@ -194,7 +194,8 @@ where
 /// normal-equation update, about 15 multiply-adds) plus a 3x3 Cholesky solve; four extra
 /// passes set up the centring frame (three) and evaluate `initial` (one). Stops after
 /// `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the step becomes
-/// negligible, or after four failed trial steps in a row; the best circle so far is returned
+/// negligible, after four failed trial steps in a row up to a damping of 1, or when the damping
+/// exceeds its cap; the best circle so far is returned
 /// (never an error for hitting the cap). If no step improves on `initial` (including
 /// `max_iter == 0`), `initial` is returned bit for bit.
 ///
@@ -550,9 +551,13 @@ const LM_LAMBDA_MAX: f32 = 1.0e8;
 /// there): micrometres for lip contours, far below the depth noise; smaller fractions only
 /// chase f32 rounding.
 const LM_REL_COST_TOL: f32 = 1.0e-4;
-/// Gives up after this many trial steps in a row fail to lower the cost (the damping has then
-/// grown 10,000-fold: at f32 precision there is no descent left to find).
+/// Gives up after this many trial steps in a row fail to lower the cost, provided the last of
+/// them was damped with `λ >= LM_GIVE_UP_LAMBDA` (a rejected step raises `λ` tenfold and at
+/// least to [`LM_LAMBDA_START`], so four rejects in a row try 1e-3, 1e-2, 1e-1 and 1 at
+/// least): a step that short fails only when there is no descent left at f32 precision.
 const LM_MAX_REJECTS_IN_A_ROW: u32 = 4;
+/// See [`LM_MAX_REJECTS_IN_A_ROW`].
+const LM_GIVE_UP_LAMBDA: f32 = 1.0;
 /// Converged when an accepted step is shorter than this (local units, parameters are O(1)).
 const LM_STEP_TOL: f32 = 1.0e-6;
 /// Floor for the damped diagonal, relative to the largest diagonal entry of `JᵀJ`, so that an
@@ -609,9 +614,11 @@ where
                 }
             }
             None => {
-                lambda *= 10.0;
                 rejects_in_a_row += 1;
-                if lambda > LM_LAMBDA_MAX || rejects_in_a_row >= LM_MAX_REJECTS_IN_A_ROW {
+                let given_up =
+                    rejects_in_a_row >= LM_MAX_REJECTS_IN_A_ROW && lambda >= LM_GIVE_UP_LAMBDA;
+                lambda = (lambda * 10.0).max(LM_LAMBDA_START);
+                if given_up || lambda > LM_LAMBDA_MAX {
                     break;
                 }
             }

@@ -314,7 +314,8 @@ where
 /// Four extra passes set up the centring frame (three) and evaluate `initial` (one).
 ///
 /// Stops after `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the
-/// step becomes negligible, or after four failed trial steps in a row, and returns the best ellipse so far with its RMS
+/// step becomes negligible, after four failed trial steps in a row up to a damping of 1, or
+/// when the damping exceeds its cap, and returns the best ellipse so far with its RMS
 /// orthogonal residual in millimetres (hitting the cap is not an error). Only steps that lower
 /// the cost are taken; if none does (including `max_iter == 0`), `initial` is returned bit for
 /// bit. On a (near) circle the angle is unidentifiable and is held by the damping.

@@ -139,15 +139,19 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     points: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, u32, f32), Error> {
-    // Pass 1: count, RMS radius for scaling, finiteness.
+    // Pass 1: count, RMS radius for scaling, finiteness, mean height (summed relative to the
+    // first point's, so that a frame far from the points does not cost the mean its precision).
     let mut n = 0u32;
     let mut r2_sum = 0.0f32;
+    let mut first_height: Option<f32> = None;
+    let mut height_sum = 0.0f32;
     for p in points.clone() {
         if !is_finite3(p) {
             return Err(Error::NonFiniteInput);
         }
         let l = frame.to_local(p);
         r2_sum += l[0] * l[0] + l[1] * l[1];
+        height_sum += l[2] - *first_height.get_or_insert(l[2]);
         n += 1;
     }
     if n < 6 {
@@ -227,8 +231,7 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         frame: *frame,
         coeffs,
     };
-    // atb[0] is the sum of the heights (the design matrix's first column is all ones).
-    let mean_height_mm = atb[0] / n as f32;
+    let mean_height_mm = first_height.unwrap_or(0.0) + height_sum / n as f32;
     Ok((surface, n, mean_height_mm))
 }
 

@@ -171,7 +171,7 @@ fn is_set(bits: &Bits, i: usize) -> bool {
 
 /// The core voxels of `cells` (at least [`CORE_NEIGHBOURS`] occupied 26-neighbours), as a bit
 /// set. Never inlined, so that its 4 KiB of neighbour counts are off the stack before
-/// [`drop_occluders`] allocates its 8 KiB union-find array.
+/// [`split_occluders`] allocates its 8 KiB union-find array.
 #[inline(never)]
 fn core_voxels(cells: &[Voxel]) -> Bits {
     let n = cells.len().min(MAX_CELLS);

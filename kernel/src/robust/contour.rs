@@ -2,7 +2,8 @@
 //!
 //! Around a centre estimate, the plane of the lip ring is divided into [`BINS`] angular sectors
 //! (in the coordinates of the current ellipse estimate, so that sectors are spread evenly along
-//! an elongated opening). Three passes over the cloud, per sector:
+//! an elongated opening). Three passes over the cloud (two for the outer border, which has no
+//! crest), per sector:
 //! 1. the innermost (outermost) lip point;
 //! 2. the sector's crest: the highest lip point within [`CREST_WINDOW_MM`] of it;
 //! 3. the contour point: the innermost lip point no more than [`CREST_DROP_MM`] below the

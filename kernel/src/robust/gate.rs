@@ -4,8 +4,12 @@
 //!    wide empty gaps; background leaking into the mask (0.5-1 m behind) is a separate cluster.
 //!    The nearest cluster holding a fair share of the points is the face.
 //! 2. [`ransac_plane`]: a deterministic, bounded RANSAC plane through the gated points finds
-//!    the lip ring (the cavity behind it is bowl-shaped and the spoon in front is small, so
-//!    neither collects as many points within the band), refined by total least squares.
+//!    the lip ring, refined by total least squares; then the same search among the points in
+//!    front of it, whose surface is taken when it holds at least 30 % of the first plane's
+//!    inliers (the floor of a wide-open mouth's cavity can outnumber the lips). A spoon in
+//!    front is usually removed before (`components::drop_occluders`); one that touches the
+//!    lips, or any occluder with down-sampling off, can win this second search: such frames
+//!    are flagged `occluder` by the surface stage.
 
 use crate::error::{Degeneracy, Error};
 use crate::fit::plane::{self, Plane, PlaneFit};

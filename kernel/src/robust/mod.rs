@@ -11,7 +11,10 @@
 //!    fitted to the 3D contour with a symmetric bowl term (the corners of the inner contour lie
 //!    deeper than its top and bottom), so a missing arc does not tilt it.
 //! 4. **Closed** ([`closed`]): the lip line is the groove on the lip surface; the centre is
-//!    its middle between the corners, the normal the lip surface's normal there.
+//!    its middle between the corners. The normal is the outer lip border's plane (on the skin,
+//!    past the lips' asymmetry), refitted to the points behind it when lip points lie behind
+//!    it (the far lip's border hidden behind its crest); the lip surface's normal at the
+//!    centre when there is no usable border.
 //!
 //! Every stage is bounded: fixed bin counts, fixed iteration caps, a few passes over the cloud.
 
@@ -873,7 +876,8 @@ const BEHIND_BORDER_MM: f32 = 1.0;
 /// for 3 of the 76 within 5°.
 const BEHIND_BORDER_MAX_FRACTION: f32 = 0.05;
 
-/// True when more than [`BEHIND_BORDER_MAX_FRACTION`] of the gated points lie more than
+/// True when more than [`BEHIND_BORDER_MAX_FRACTION`] of the gated points (lips, and for a
+/// closed mouth the little cavity it shows; the threshold was measured this way) lie more than
 /// [`BEHIND_BORDER_MM`] behind the plane `normal · p = offset_mm` (camera frame).
 fn lips_behind_border(cells: &[Voxel], a: &Analysis, normal: [f32; 3], offset_mm: f32) -> bool {
     let (mut n, mut behind) = (0u32, 0u32);
