@@ -96,25 +96,15 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     frame: &Frame,
 ) -> Result<(QuadricSurface, FitMetrics), Error> {
     let (surface, n, mean_height_mm) = solve_surface(points.clone(), frame)?;
-    let (mut ss_res, mut ss_tot, mut abs_sum) = (0.0f32, 0.0f32, 0.0f32);
-    for p in points {
-        let l = frame.to_local(p);
-        let r = l[2] - surface.height_mm(l[0], l[1]);
-        ss_res += r * r;
-        abs_sum += libm::fabsf(r);
-        ss_tot += (l[2] - mean_height_mm) * (l[2] - mean_height_mm);
-    }
-    let nf = n as f32;
-    let metrics = FitMetrics {
-        rmse_mm: crate::math::sqrt(ss_res / nf),
-        mae_mm: abs_sum / nf,
-        r2: if ss_tot > 0.0 {
-            1.0 - ss_res / ss_tot
-        } else {
-            0.0
+    let metrics = metrics_about_mean(
+        points,
+        |p| {
+            let l = frame.to_local(p);
+            (l[2], surface.height_mm(l[0], l[1]))
         },
-        count: n,
-    };
+        n,
+        mean_height_mm,
+    );
     // Coordinates so large (beyond about 1e19 mm) that the residuals' squares overflow.
     let finite =
         metrics.rmse_mm.is_finite() && metrics.mae_mm.is_finite() && metrics.r2.is_finite();
@@ -252,7 +242,16 @@ pub fn metrics<I: Iterator<Item = [f32; 3]> + Clone>(
         return FitMetrics::default();
     }
     let s0 = shift.unwrap_or(0.0);
-    let mean = s0 + mean / n as f32;
+    metrics_about_mean(points, pair, n, s0 + mean / n as f32)
+}
+
+/// [`metrics`]' second pass, for `n > 0` pairs whose actual values have the mean `mean`.
+fn metrics_about_mean<I: Iterator<Item = [f32; 3]>>(
+    points: I,
+    pair: impl Fn([f32; 3]) -> (f32, f32),
+    n: u32,
+    mean: f32,
+) -> FitMetrics {
     let (mut ss_res, mut ss_tot, mut abs_sum) = (0.0f32, 0.0f32, 0.0f32);
     for p in points {
         let (a, f) = pair(p);

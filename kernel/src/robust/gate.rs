@@ -236,28 +236,27 @@ const FRONT_SURFACE_SHARE: f32 = 0.3;
 /// the cavity's); when the points in front of the best plane hold a surface of at least
 /// [`FRONT_SURFACE_SHARE`] of its inliers, that surface is taken. Bounded: two RANSAC runs.
 pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit, Error> {
-    let best = ransac_plane_among(cells, gate, |_| true)?;
+    let best = ransac_plane_among(cells, gate, |_| true, MIN_RANSAC_POINTS)?;
     let plane = best.plane;
     let in_front = |p: [f32; 3]| plane.signed_distance_mm(p) > FRONT_OF_PLANE_MM;
-    let front = cells
-        .iter()
-        .map(|c| c.centroid_mm())
-        .filter(|p| gate.contains(*p) && in_front(*p))
-        .count() as f32;
-    if front < FRONT_SURFACE_SHARE * best.count as f32 {
-        return Ok(best);
-    }
-    match ransac_plane_among(cells, gate, in_front) {
-        Ok(f) if f.count as f32 >= FRONT_SURFACE_SHARE * best.count as f32 => Ok(f),
+    // Fewer points in front than the share cannot hold a surface of that share: no search.
+    let share = libm::ceilf(FRONT_SURFACE_SHARE * best.count as f32) as u32;
+    match ransac_plane_among(cells, gate, in_front, share) {
+        Ok(f) if f.count >= share => Ok(f),
         _ => Ok(best),
     }
 }
 
-/// [`ransac_plane`]'s search among the gated points that `keep` accepts.
+/// Fewest gated points a RANSAC plane is searched among.
+const MIN_RANSAC_POINTS: u32 = 12;
+
+/// [`ransac_plane`]'s search among the gated points that `keep` accepts, of which there must
+/// be at least `needed` (and [`MIN_RANSAC_POINTS`]).
 fn ransac_plane_among(
     cells: &[Voxel],
     gate: &DepthGate,
     keep: impl Fn([f32; 3]) -> bool,
+    needed: u32,
 ) -> Result<PlaneFit, Error> {
     let n = cells.len();
     let usable = |p: [f32; 3]| gate.contains(p) && keep(p);
@@ -267,11 +266,12 @@ fn ransac_plane_among(
             .map(|c| c.centroid_mm())
             .filter(move |p| usable(*p))
     };
-    let n_gated = gated().count();
-    if n_gated < 12 {
+    let n_gated = gated().count() as u32;
+    let needed = needed.max(MIN_RANSAC_POINTS);
+    if n_gated < needed {
         return Err(Error::TooFewPoints {
-            needed: 12,
-            got: n_gated as u32,
+            needed,
+            got: n_gated,
         });
     }
     let stride = (n / RANSAC_SCORED).max(1);
