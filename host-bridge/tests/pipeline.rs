@@ -5,6 +5,7 @@
 //! "Accuracy"), not the targets themselves; the targets are measured by `mouthpose eval`.
 
 use mouthpose::synth::{self, MouthState as SynthState, Perturb, SceneSpec};
+use mouthpose_kernel::estimate::QualityFlags;
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::pose::angle_between_rad;
 use mouthpose_kernel::voxel::Voxel;
@@ -127,6 +128,64 @@ fn auto_state_matches_the_truth_on_clean_scenes() {
         right as f32 >= 0.9 * total as f32,
         "auto state right {right}/{total}: {wrong:#?}"
     );
+}
+
+/// A spoon over a closed mouth (issue #2: "the estimate must then say that its quality is
+/// low"): on these 12 scenes (seed 7) every estimate is flagged low. (Before the occluder
+/// split's removals set the `occluder` flag, scene 10 was not.)
+#[test]
+fn closed_mouths_behind_a_spoon_are_flagged_low() {
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::Closed),
+        ..Config::default()
+    };
+    for s in scenes(SynthState::Closed, Perturb::Spoon, 12) {
+        let seed = s.truth.seed.unwrap_or(0);
+        let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("seed {seed}: {err}"));
+        assert!(
+            e.quality.is_low(),
+            "seed {seed}: quality {:?} not low",
+            e.quality
+        );
+        assert!(
+            e.quality.flags.has(QualityFlags::OCCLUDER)
+                || e.quality.flags.has(QualityFlags::INCONSISTENT)
+                || e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR),
+            "seed {seed}: no reason given: {:?}",
+            e.quality
+        );
+    }
+}
+
+/// Spoons that hide so much of the mouth that they are the largest connected surface in the
+/// mask (development set seed 4242, `docs/DEVELOPING.md`: scenes `closed_spoon_0007`,
+/// `closed_spoon_0011`, `open_spoon_0007`). The posture was fitted to the spoon (38, 27 and
+/// 36 deg off); now the spoon is dropped and the lips beside it are fitted (6.4, 1.6 and
+/// 1.4 deg when this was written).
+#[test]
+fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
+    for (state, index) in [
+        (SynthState::Closed, 7),
+        (SynthState::Closed, 11),
+        (SynthState::Open, 7),
+    ] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(state, Perturb::Spoon, 35.0, [200.0, 350.0]),
+            synth::scene_seed(4242, state, Perturb::Spoon, index),
+        );
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{state:?} {index}: {err}"));
+        let angle = deg(e.pose.normal, f3(s.truth.normal));
+        assert!(angle <= 10.0, "{state:?} {index}: {angle:.1} deg off");
+        assert!(
+            e.quality.flags.has(QualityFlags::OCCLUDER),
+            "{state:?} {index}: {:?}",
+            e.quality
+        );
+    }
 }
 
 #[test]

@@ -72,7 +72,7 @@ pub(crate) fn estimate(
 /// their frames come one after the other, not one under the other.
 #[inline(never)]
 fn auto_state(cells: &[Voxel], counts: PointCounts) -> Result<(MouthState, StateEvidence), Error> {
-    let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, None)?;
+    let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, false, None)?;
     Ok((r.state, r.evidence))
 }
 

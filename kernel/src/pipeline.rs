@@ -161,7 +161,14 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             Mode::Robust => {
                 // Occluders (a spoon) go to the end of the cloud, out of the estimate's slice.
                 let kept = robust::components::drop_occluders(cells, voxel_on);
-                robust::estimate(&cells[..kept], self.config.state, counts, contour_sink)
+                let removed = kept < cells.len();
+                robust::estimate(
+                    &cells[..kept],
+                    self.config.state,
+                    counts,
+                    removed,
+                    contour_sink,
+                )
             }
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
         };

@@ -5,7 +5,9 @@
 //! Voxels are linked to their 26 neighbours when both are *core* voxels (at least
 //! [`CORE_NEIGHBOURS`] occupied neighbours: flying pixels and sparse noise are not), by
 //! union-find over the key-sorted cells; a non-core voxel joins a core neighbour's component
-//! without linking two. The largest component is the face; every other
+//! without linking two. The largest component is the face, unless it is a spoon that hides
+//! so much of the mouth that the lips left beside it are the smaller part: then the face is a
+//! large component behind it that it does not surround (`hidden_face`). Every other
 //! component of at least [`MIN_OCCLUDER_VOXELS`] voxels (and an eighth of the face's) whose centroid lies [`MIN_FRONT_MM`] in
 //! front of the face component's plane is an occluder and is moved to the end of the cloud, out of the
 //! slice the estimate works on. Components behind the face (the oral cavity seen through an
@@ -17,6 +19,7 @@
 //! components; the 4 KiB of neighbour counts live in a frame of their own before that.
 
 use crate::fit::plane;
+use crate::geom::{add, dot, scale, sub};
 use crate::voxel::{order_key, Voxel};
 
 /// Largest cloud (in voxels) the split runs on: the firmware's grid capacity.
@@ -33,6 +36,15 @@ const MIN_FRONT_MM: f32 = 6.0;
 /// The face component must spread at least this much (second covariance eigenvalue, mm²) for
 /// its plane to count.
 const MIN_FACE_SPREAD_MM2: f32 = 16.0;
+/// A component behind the largest one, holding at least this share of its voxels and not
+/// surrounded by it, is the face, and the largest one an occluder (see [`hidden_face`]).
+const HIDDEN_FACE_SHARE: f32 = 0.35;
+/// A component behind the face is surrounded by it when its centroid lies within this
+/// fraction of the face's RMS radius (in the face's plane) of the face's centroid.
+const ENCLOSED_OFFSET: f32 = 0.6;
+/// Components examined by [`hidden_face`] at most (at most two can hold 35 % of the largest
+/// one's voxels and lie behind it in practice; the cap only bounds the work).
+const HIDDEN_CANDIDATES: usize = 4;
 
 /// Half of the 26-neighbourhood (the other half is found from the other side); the tests
 /// check the sweep against binary searches over these offsets.
@@ -198,6 +210,82 @@ fn core_voxels(cells: &[Voxel]) -> Bits {
 // Never inlined, nor are the two steps it calls: their 4.1 and 8.6 KiB frames must be gone
 // before the estimate's own deep frames start (inlined into `Estimator::finish`, the two add
 // up and overflow a 32 KiB MCU stack), and must not be live at the same time.
+/// The TLS plane of one component, if it spreads enough to be a face: a strip (one lip on
+/// its own) does not define a plane to be in front of.
+fn component_plane(cells: &[Voxel], cc: &Components<'_>, root: usize) -> Option<plane::PlaneFit> {
+    let pts = (0..cells.len())
+        .filter(|&i| cc.root(i) == root)
+        .map(|i| cells[i].centroid_mm());
+    let fit = plane::fit_tls(pts).ok()?;
+    (fit.eigenvalues_mm2[1] >= MIN_FACE_SPREAD_MM2).then_some(fit)
+}
+
+/// When the largest component is an occluder in front of the face, the face (its root, and
+/// its centroid relative to the largest one's, mm): the largest
+/// component of at least [`HIDDEN_FACE_SHARE`] of the largest one's voxels whose centroid
+/// lies [`MIN_FRONT_MM`] behind its plane and which it does not surround. The oral cavity,
+/// seen through an opening, also lies behind the lips, but it is smaller (at most 30 % of
+/// the lips' voxels on the synthetic sets, against 40-99 % for lips behind a spoon) and the
+/// lips surround it: lip voxels in all eight octants around its centroid, which lies near the
+/// lips' own centroid (within [`ENCLOSED_OFFSET`] of their RMS radius).
+///
+/// Bounded: at most [`HIDDEN_CANDIDATES`] candidates, two passes over the cloud each.
+fn hidden_face(
+    cells: &[Voxel],
+    cc: &Components<'_>,
+    largest: usize,
+    largest_fit: &plane::PlaneFit,
+) -> Option<(usize, [f32; 3])> {
+    let n = cells.len();
+    let front = largest_fit.plane;
+    let axes = [largest_fit.axes[2], largest_fit.axes[1]];
+    let in_plane = |v: [f32; 3]| (dot(v, axes[0]), dot(v, axes[1]));
+    let rms_radius_mm =
+        crate::math::sqrt(largest_fit.eigenvalues_mm2[1] + largest_fit.eigenvalues_mm2[2]);
+    let min_size = (HIDDEN_FACE_SHARE * cc.size(largest) as f32) as u32;
+    let mut best: Option<(usize, [f32; 3])> = None;
+    let mut examined = 0;
+    for r in 0..n {
+        if r == largest || cc.parent[r] >= 0 || cc.size(r) < min_size.max(MIN_OCCLUDER_VOXELS) {
+            continue;
+        }
+        if examined == HIDDEN_CANDIDATES {
+            break;
+        }
+        examined += 1;
+        // Relative to the largest component's centroid: f32 sums of raw camera coordinates
+        // (200-350 mm) would lose the millimetres.
+        let (mut sum, mut k) = ([0.0f32; 3], 0u32);
+        for c in cells.iter().enumerate().filter(|(i, _)| cc.root(*i) == r) {
+            sum = add(sum, sub(c.1.centroid_mm(), front.point_mm));
+            k += 1;
+        }
+        let offset = scale(sum, 1.0 / k.max(1) as f32);
+        if !(dot(offset, front.normal) < -MIN_FRONT_MM) {
+            continue;
+        }
+        let mut octants = 0u8;
+        for c in cells
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| cc.root(*i) == largest)
+        {
+            let (x, y) = in_plane(sub(sub(c.1.centroid_mm(), front.point_mm), offset));
+            let o = usize::from(x < 0.0) * 4
+                + usize::from(y < 0.0) * 2
+                + usize::from(libm::fabsf(x) < libm::fabsf(y));
+            octants |= 1 << o;
+        }
+        let (ox, oy) = in_plane(offset);
+        let surrounded =
+            octants == 0xff && crate::math::hypot(ox, oy) < ENCLOSED_OFFSET * rms_radius_mm;
+        if !surrounded && best.is_none_or(|b| cc.size(r) > cc.size(b.0)) {
+            best = Some((r, offset));
+        }
+    }
+    best
+}
+
 #[inline(never)]
 pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     let n = cells.len();
@@ -233,7 +321,7 @@ fn split_occluders(cells: &mut [Voxel], bits: &mut Bits) -> usize {
         (false, false) => {}
     });
     cc.flatten();
-    let Some(face) = (0..n)
+    let Some(largest) = (0..n)
         .filter(|&i| cc.parent[i] < 0)
         .max_by_key(|&r| (cc.size(r), core::cmp::Reverse(r)))
     else {
@@ -241,17 +329,26 @@ fn split_occluders(cells: &mut [Voxel], bits: &mut Bits) -> usize {
     };
     // The face component's plane: an occluder lies well in front of it (the two lips of an
     // open mouth, which may come apart at thin corners, lie in about one plane).
-    let face_pts = (0..n)
-        .filter(|&i| cc.root(i) == face)
-        .map(|i| cells[i].centroid_mm());
-    let Ok(face_fit) = plane::fit_tls(face_pts) else {
+    let Some(largest_fit) = component_plane(cells, &cc, largest) else {
         return n;
     };
-    // A strip (one lip on its own) does not define a plane to be in front of.
-    if !(face_fit.eigenvalues_mm2[1] >= MIN_FACE_SPREAD_MM2) {
-        return n;
-    }
-    let face_plane = face_fit.plane;
+    // A spoon can hide so much of the mouth that it is the largest component: the face is
+    // then a large component behind it that it does not surround.
+    // A face that is only a strip (one lip beside the spoon) gets the occluder's orientation
+    // through its own centroid.
+    let (face, face_plane) = match hidden_face(cells, &cc, largest, &largest_fit) {
+        Some((face, offset)) => match component_plane(cells, &cc, face) {
+            Some(fit) => (face, fit.plane),
+            None => (
+                face,
+                plane::Plane {
+                    point_mm: add(largest_fit.plane.point_mm, offset),
+                    normal: largest_fit.plane.normal,
+                },
+            ),
+        },
+        None => (largest, largest_fit.plane),
+    };
     let min_size = MIN_OCCLUDER_VOXELS.max(cc.size(face) / 8);
     // Candidate components: (root, sum of offsets in front of the face plane, mm).
     let mut cand = [(usize::MAX, 0.0f32); MAX_CANDIDATES];
@@ -334,6 +431,31 @@ mod tests {
         assert_eq!(kept, 1600);
         assert!(cells[..kept].iter().all(|c| c.centroid_mm()[2] > 299.0));
         assert!(cells[kept..].iter().all(|c| c.centroid_mm()[2] < 291.0));
+    }
+
+    #[test]
+    fn a_spoon_larger_than_the_lips_it_hides_is_dropped() {
+        // One lip left beside the spoon: a 40 x 12 mm strip, 10 mm behind a 30 x 30 mm spoon
+        // that is the largest component and does not surround it.
+        let lip = (0..480).map(|i| [(i % 40) as f32 + 0.5, (i / 40) as f32 + 0.5, 300.5]);
+        let spoon = (0..900).map(|i| [(i % 30) as f32 + 5.5, (i / 30) as f32 + 14.5, 290.5]);
+        let mut cells = grid_of(lip.chain(spoon)).finalize().to_vec();
+        let kept = drop_occluders(&mut cells, true);
+        assert_eq!(kept, 480);
+        assert!(cells[..kept].iter().all(|c| c.centroid_mm()[2] > 299.0));
+    }
+
+    #[test]
+    fn a_large_cavity_seen_through_the_lips_stays() {
+        // A 40 x 40 mm lip ring around a 24 x 24 mm opening, and the cavity 20 mm behind it
+        // filling the opening: more than a third of the ring's voxels, but surrounded by it.
+        let ring = (0..1600)
+            .map(|i| (i % 40, i / 40))
+            .filter(|&(x, y)| !((8..32).contains(&x) && (8..32).contains(&y)))
+            .map(|(x, y)| [x as f32 + 0.5, y as f32 + 0.5, 300.5]);
+        let cavity = (0..576).map(|i| [(i % 24) as f32 + 8.5, (i / 24) as f32 + 8.5, 320.5]);
+        let mut cells = grid_of(ring.chain(cavity)).finalize().to_vec();
+        assert_eq!(drop_occluders(&mut cells, true), 1600);
     }
 
     #[test]

@@ -90,6 +90,11 @@ impl Analysis {
     fn cavity_fraction(&self) -> f32 {
         self.cavity_points as f32 / self.gated.max(1) as f32
     }
+    /// Are many points still in front of the lip surface (an occluder that touches the lips,
+    /// which the connected-component split could not take away)?
+    fn occluder_in_front(&self) -> bool {
+        self.front_points as f32 > 0.03 * self.gated as f32
+    }
 }
 
 /// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes. Never
@@ -446,10 +451,14 @@ fn evidence_of(curve: &Curve, a: &Analysis) -> StateEvidence {
 }
 
 /// Robust estimate of one down-sampled cloud.
+///
+/// `occluder_removed`: the connected-component split took an occluder out of the cloud
+/// before (`components::drop_occluders`); the estimate is flagged [`QualityFlags::OCCLUDER`].
 pub(crate) fn estimate(
     cells: &[Voxel],
     policy: StatePolicy,
     counts: PointCounts,
+    occluder_removed: bool,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let a = analyse(cells)?;
@@ -457,7 +466,7 @@ pub(crate) fn estimate(
     if a.gate.rejected as f32 > 0.05 * cells.len() as f32 {
         flags |= QualityFlags::BACKGROUND;
     }
-    if a.front_points as f32 > 0.03 * a.gated as f32 {
+    if occluder_removed || a.occluder_in_front() {
         flags |= QualityFlags::OCCLUDER;
     }
     if a.surface_points < 60 {
@@ -665,9 +674,11 @@ fn open_estimate(
     }
     let mut score = ((coverage - 0.3) / 0.5).clamp(0.0, 1.0)
         * (1.5 - 0.5 * rms.max(plane_metrics.rmse_mm)).clamp(0.2, 1.0);
-    if flags & QualityFlags::OCCLUDER != 0 {
-        // Measured: with a spoon in front of the lips the posture is often far off (README,
-        // "Accuracy"); until it is not, an occluded estimate is a low-quality one.
+    if a.occluder_in_front() {
+        // Measured: with a spoon touching the lips the posture is often far off (README,
+        // "Accuracy"); until it is not, such an estimate is a low-quality one. A spoon the
+        // split took away leaves a good estimate of an opening in most cases: the flag says
+        // that it was there, the contour's coverage how much of the opening it hid.
         score *= OCCLUDED_SCORE_FACTOR;
     }
     if flags & QualityFlags::FEW_POINTS != 0 {
