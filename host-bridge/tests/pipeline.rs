@@ -188,6 +188,30 @@ fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
     }
 }
 
+/// A mask eroded into the lips leaves no outer border on the skin (development set seed
+/// 2027, scene `closed_poor_seg_0004`): the closed mouth's facing then comes from the lip
+/// surface, 26 deg off here, and the estimate must say so (it claimed quality 0.96).
+#[test]
+fn a_closed_mouth_without_an_outer_border_is_low_quality() {
+    let s = synth::generate(
+        &SceneSpec::for_cell(SynthState::Closed, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
+        synth::scene_seed(2027, SynthState::Closed, Perturb::PoorSeg, 4),
+    );
+    assert_eq!(s.truth.perturbations, ["poor_seg:erode"]);
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::Closed),
+        ..Config::default()
+    };
+    let e = run_depth(&s, &cfg).expect("an estimate");
+    assert!(e.quality.is_low(), "{:?}", e.quality);
+    assert!(
+        e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR),
+        "{:?}",
+        e.quality
+    );
+    assert_eq!(e.quality.arc_coverage, 0.0);
+}
+
 #[test]
 fn depth_rows_and_the_deprojected_cloud_give_the_same_estimate() {
     for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {

@@ -93,7 +93,8 @@ pub struct PointCounts {
 pub struct QualityFlags(pub u16);
 
 impl QualityFlags {
-    /// Less than 60 % of the contour could be traced (occlusion, poor segmentation).
+    /// Less than 60 % of the contour could be traced (occlusion, poor segmentation); for a
+    /// closed mouth also: no lip line, or no outer lip border to take the facing from.
     pub const PARTIAL_CONTOUR: u16 = 1 << 0;
     /// Points in front of the lips (a spoon or another occluder) were rejected.
     pub const OCCLUDER: u16 = 1 << 1;
@@ -166,7 +167,8 @@ impl Quality {
     /// the synthetic scenes' estimates that were not far off stayed under 60°).
     pub const OBLIQUE_MIN_RAD: f32 = 1.2217;
     /// Score factor of a flag that alone makes an estimate low ([`QualityFlags::OBLIQUE`],
-    /// [`QualityFlags::CONCAVE`], and the paper mode's [`QualityFlags::FEW_POINTS`]).
+    /// [`QualityFlags::CONCAVE`], the paper mode's [`QualityFlags::FEW_POINTS`], and a closed
+    /// mouth's [`QualityFlags::PARTIAL_CONTOUR`] when no outer lip border could be fitted).
     pub const DISTRUST_FACTOR: f32 = 0.45;
     /// A fitted surface whose principal curvatures both exceed this towards the camera is
     /// [`QualityFlags::CONCAVE`], 1/mm (a bowl of radius under 100 mm; lips bulge towards the

@@ -756,7 +756,8 @@ fn closed_estimate(
             [c[0], c[1], a.surface.height_mm(c[0], c[1])]
         }
     };
-    let mut coverage = if line.is_some() { 1.0 } else { 0.0 };
+    // The outer border's traced share (none traced without a border).
+    let mut coverage = 0.0;
     let mut normal = None;
     if let Some(o) = outer {
         normal = o.normal;
@@ -786,12 +787,18 @@ fn closed_estimate(
         flags |= QualityFlags::PARTIAL_CONTOUR;
     }
     let centre = f.to_camera(centre_l);
+    // Without an outer border to face by (a mask eroded into the lips, a spoon over most of
+    // them), the lip surface's own normal, which the fuller lower lip turns 10-20° off the
+    // face's (docs/DEVELOPING.md): the estimate says so and is low quality.
+    let surface_fallback = normal.is_none();
     let normal = match normal {
         Some(n) => n,
-        None => a
-            .surface
-            .normal_at(centre_l[0], centre_l[1])
-            .ok_or(Error::Degenerate(Degeneracy::NoSurface))?,
+        None => {
+            flags |= QualityFlags::PARTIAL_CONTOUR;
+            a.surface
+                .normal_at(centre_l[0], centre_l[1])
+                .ok_or(Error::Degenerate(Degeneracy::NoSurface))?
+        }
     };
     let x_dir = f.dir_to_camera([1.0, slope, 0.0]);
     // Outward at the centre itself (see `open_estimate`).
@@ -837,7 +844,7 @@ fn closed_estimate(
     if line.is_none() {
         score *= 0.5;
     }
-    if concave {
+    if concave || surface_fallback {
         score *= Quality::DISTRUST_FACTOR;
     }
     if flags & QualityFlags::INCONSISTENT != 0 {
