@@ -354,7 +354,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
                     w += 1;
                 }
                 cells[w..].fill(Voxel::EMPTY);
-                cells[..w].sort_unstable_by_key(Voxel::order_key);
+                sort_by_key(&mut cells[..w]);
             }
             self.finalized = true;
         }
@@ -419,9 +419,158 @@ fn hash(key: [i16; 3]) -> usize {
     (h ^ (h >> 15)) as usize
 }
 
+/// Buckets of [`sort_by_key`]'s counting passes: an x or y key range (in voxels) up to this
+/// wide is bucketed; a wider one goes to the library sort.
+const SORT_BUCKETS: usize = 256;
+/// Rows (cells of one x and y) up to this long are insertion-sorted along z.
+const SORT_SHORT_ROW: usize = 32;
+
+/// Sorts cells by [`Voxel::order_key`], as `sort_unstable_by_key` would (keys are unique, so
+/// the order is the same), in O(n) for a mouth-sized cloud: a counting sort into x slabs, in
+/// each slab a counting sort into y rows, an insertion sort of each row along z. On the M4F
+/// the library sort cost about 1,400 instructions per voxel (its 20-byte moves are `memmove`
+/// calls at opt-level "s"). A key range wider than [`SORT_BUCKETS`] or a row longer than
+/// [`SORT_SHORT_ROW`] falls back to the library sort for that part. Bounded: each counting
+/// pass places every cell with at most one swap. Stack: 2 KiB (two bucket tables), in a frame
+/// of its own so that it never sits under the estimate's.
+#[inline(never)]
+fn sort_by_key(cells: &mut [Voxel]) {
+    let mut start = [0u32; SORT_BUCKETS];
+    let mut end = [0u32; SORT_BUCKETS];
+    if !bucket(cells, 0, &mut start, &mut end) {
+        cells.sort_unstable_by_key(Voxel::order_key);
+        return;
+    }
+    let mut at = 0;
+    while at < cells.len() {
+        let len = run_len(&cells[at..], 0);
+        let slab = &mut cells[at..at + len];
+        at += len;
+        if !bucket(slab, 1, &mut start, &mut end) {
+            slab.sort_unstable_by_key(Voxel::order_key);
+            continue;
+        }
+        let mut r = 0;
+        while r < slab.len() {
+            let len = run_len(&slab[r..], 1);
+            let row = &mut slab[r..r + len];
+            r += len;
+            if row.len() > SORT_SHORT_ROW {
+                row.sort_unstable_by_key(Voxel::order_key);
+                continue;
+            }
+            for i in 1..row.len() {
+                let mut j = i;
+                while j > 0 && row[j - 1].key[2] > row[j].key[2] {
+                    row.swap(j - 1, j);
+                    j -= 1;
+                }
+            }
+        }
+    }
+}
+
+/// Groups `cells` by `key[axis]`, ascending, in place (American flag sort), if the key range
+/// fits [`SORT_BUCKETS`]; returns whether it did.
+fn bucket(
+    cells: &mut [Voxel],
+    axis: usize,
+    next: &mut [u32; SORT_BUCKETS],
+    end: &mut [u32; SORT_BUCKETS],
+) -> bool {
+    let Some(lo) = cells.iter().map(|c| c.key[axis]).min() else {
+        return true;
+    };
+    let hi = cells.iter().map(|c| c.key[axis]).max().unwrap_or(lo);
+    let buckets = (i32::from(hi) - i32::from(lo)) as usize + 1;
+    if buckets > SORT_BUCKETS || cells.len() > u32::MAX as usize {
+        return false;
+    }
+    let index = |c: &Voxel| (i32::from(c.key[axis]) - i32::from(lo)) as usize;
+    let (next, end) = (&mut next[..buckets], &mut end[..buckets]);
+    end.fill(0);
+    for c in cells.iter() {
+        end[index(c)] += 1;
+    }
+    let mut at = 0u32;
+    for (n, e) in next.iter_mut().zip(end.iter_mut()) {
+        *n = at;
+        at += *e;
+        *e = at;
+    }
+    for b in 0..buckets {
+        // Each step either keeps the cell at `next[b]` (it belongs there) or swaps it into its
+        // own bucket's next free place: at most two steps per cell in all.
+        while next[b] < end[b] {
+            let i = next[b] as usize;
+            let d = index(&cells[i]);
+            if d != b {
+                cells.swap(i, next[d] as usize);
+            }
+            next[d] += 1;
+        }
+    }
+    true
+}
+
+/// Length of the run of cells with the first cell's `key[axis]` at the front of `cells`
+/// (at least 1 unless `cells` is empty).
+fn run_len(cells: &[Voxel], axis: usize) -> usize {
+    cells.first().map_or(0, |f| {
+        cells
+            .iter()
+            .take_while(|c| c.key[axis] == f.key[axis])
+            .count()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Distinct random keys: `spread[a]` values along each axis around `base`.
+    fn random_cells(n: usize, spread: [i32; 3], base: i16, seed: u32) -> std::vec::Vec<Voxel> {
+        let mut x = seed;
+        let mut next = |m: i32| {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            ((x >> 8) % m as u32) as i32
+        };
+        let mut keys = std::vec::Vec::new();
+        for _ in 0..n {
+            let k = [0, 1, 2].map(|a| (i32::from(base) + next(spread[a])) as i16);
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+        keys.into_iter()
+            .map(|key| Voxel {
+                key,
+                count: 1,
+                sum_mm: [0.0; 3],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_bucketed_sort_orders_like_the_library_sort() {
+        let cases = [
+            (0, [1, 1, 1], 0),                    // empty
+            (1, [1, 1, 1], 7),                    // one cell
+            (1500, [70, 50, 20], -30),            // a mouth: slabs, rows, short z runs
+            (600, [300, 40, 10], 100),            // x wider than the buckets: library sort
+            (600, [20, 400, 10], -200),           // y wider than the buckets in some slabs
+            (400, [2, 2, 2000], i16::MIN),        // rows longer than the insertion limit
+            (900, [256, 256, 3], i16::MAX - 300), // exactly the bucket count
+        ];
+        for (i, (n, spread, base)) in cases.into_iter().enumerate() {
+            let mut ours = random_cells(n, spread, base, 17 + i as u32);
+            let mut theirs = ours.clone();
+            sort_by_key(&mut ours);
+            theirs.sort_unstable_by_key(Voxel::order_key);
+            let keys = |v: &[Voxel]| v.iter().map(|c| c.key).collect::<std::vec::Vec<_>>();
+            assert_eq!(keys(&ours), keys(&theirs), "case {i}");
+        }
+    }
 
     #[test]
     fn order_key_orders_like_the_key() {

@@ -10,6 +10,9 @@ use crate::geom::{self, dot, sub, towards_camera};
 
 /// Relative spread below which the cloud counts as collinear (second eigenvalue / largest).
 const COLLINEAR_RATIO: f32 = 1.0e-5;
+/// How far (a factor) the second eigenvalue must clear the collinearity bounds for
+/// [`fit_tls`] to skip measuring the spread across the main axis point by point.
+const CLEARLY_PLANAR: f32 = 1000.0;
 /// Spread (largest eigenvalue, mm²) below which the cloud counts as coincident.
 const COINCIDENT_MM2: f32 = 1.0e-8;
 
@@ -94,7 +97,15 @@ pub fn fit_tls<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<PlaneF
     if !(vals[2] > COINCIDENT_MM2) || !(vals[2] > floor) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
-    let across = spread_across_mm2(points, m.mean_mm, vecs[2]);
+    // The point-by-point measure is needed only near the threshold: a second eigenvalue a
+    // thousand times above both bounds is far beyond the sums' rounding (about 1e-5 of the
+    // largest one), and the spread across the main axis is at least that eigenvalue less it.
+    let clearly_planar = vals[1] > CLEARLY_PLANAR * (COLLINEAR_RATIO * vals[2]).max(floor);
+    let across = if clearly_planar {
+        vals[1]
+    } else {
+        spread_across_mm2(points, m.mean_mm, vecs[2])
+    };
     if !(vals[1] > COLLINEAR_RATIO * vals[2])
         || !(across > COLLINEAR_RATIO * vals[2])
         || !(across > floor)
