@@ -57,8 +57,12 @@ impl QuadricSurface {
     /// `w` residual of a camera-frame point: actual minus fitted, mm.
     #[inline]
     pub fn residual_mm(&self, p_mm: [f32; 3]) -> f32 {
-        let l = self.frame.to_local(p_mm);
-        l[2] - self.height_mm(l[0], l[1])
+        self.residual_local_mm(self.frame.to_local(p_mm))
+    }
+    /// `w` residual of a point already in the surface's frame (local `u`, `v`, `w`, mm).
+    #[inline]
+    pub fn residual_local_mm(&self, l_mm: [f32; 3]) -> f32 {
+        l_mm[2] - self.height_mm(l_mm[0], l_mm[1])
     }
     /// The surface point above local (`u`, `v`), camera frame, mm.
     pub fn point_at(&self, u: f32, v: f32) -> [f32; 3] {
@@ -95,13 +99,19 @@ pub fn fit_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     points: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, FitMetrics), Error> {
-    let (surface, n, mean_height_mm) = solve_surface(points.clone(), frame)?;
+    fit_surface_local(points.map(move |p| frame.to_local(p)), frame)
+}
+
+/// [`fit_surface`] of points already in `frame` (local `u`, `v`, `w`, mm): a caller that
+/// selects the points by their local coordinates converts each only once.
+pub fn fit_surface_local<I: Iterator<Item = [f32; 3]> + Clone>(
+    local: I,
+    frame: &Frame,
+) -> Result<(QuadricSurface, FitMetrics), Error> {
+    let (surface, n, mean_height_mm) = solve_surface(local.clone(), frame)?;
     let metrics = metrics_about_mean(
-        points,
-        |p| {
-            let l = frame.to_local(p);
-            (l[2], surface.height_mm(l[0], l[1]))
-        },
+        local,
+        |l| (l[2], surface.height_mm(l[0], l[1])),
         n,
         mean_height_mm,
     );
@@ -120,13 +130,21 @@ pub fn fit_surface_only<I: Iterator<Item = [f32; 3]> + Clone>(
     points: I,
     frame: &Frame,
 ) -> Result<QuadricSurface, Error> {
-    solve_surface(points, frame).map(|(surface, _, _)| surface)
+    fit_surface_only_local(points.map(move |p| frame.to_local(p)), frame)
+}
+
+/// [`fit_surface_only`] of points already in `frame` (see [`fit_surface_local`]).
+pub fn fit_surface_only_local<I: Iterator<Item = [f32; 3]> + Clone>(
+    local: I,
+    frame: &Frame,
+) -> Result<QuadricSurface, Error> {
+    solve_surface(local, frame).map(|(surface, _, _)| surface)
 }
 
 /// The least-squares quadric over `frame`, the number of points and their mean height
 /// (`frame` z, mm): two passes (count and RMS radius for scaling, then the normal equations).
 fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
-    points: I,
+    local: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, u32, f32), Error> {
     // Pass 1: count, RMS radius for scaling, finiteness, mean height (summed relative to the
@@ -135,11 +153,10 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     let mut r2_sum = 0.0f32;
     let mut first_height: Option<f32> = None;
     let mut height_sum = 0.0f32;
-    for p in points.clone() {
-        if !is_finite3(p) {
+    for l in local.clone() {
+        if !is_finite3(l) {
             return Err(Error::NonFiniteInput);
         }
-        let l = frame.to_local(p);
         r2_sum += l[0] * l[0] + l[1] * l[1];
         height_sum += l[2] - *first_height.get_or_insert(l[2]);
         n += 1;
@@ -155,10 +172,11 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     // Pass 2: normal equations in scaled coordinates. `AᵀA` over the rows
     // `[1, u, v, u², uv, v²]` holds only the 15 moments `Σ uᵃ vᵇ` with `a + b <= 4`; they are
     // accumulated once each (15 multiply-adds per point instead of 36).
+    // Plain arrays: nalgebra's element iterators cost more than the arithmetic at opt-level
+    // "s" on the M4F.
     let mut m = [0.0f32; 15];
-    let mut atb = Vector6::<f32>::zeros();
-    for p in points {
-        let l = frame.to_local(p);
+    let mut atb = [0.0f32; 6];
+    for l in local {
         let (u, v, z) = (l[0] * inv_s, l[1] * inv_s, l[2]);
         let (uu, uv, vv) = (u * u, u * v, v * v);
         let terms = [
@@ -205,7 +223,7 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     if !(min_pivot > 1.0e-6 * trace) {
         return Err(Error::Degenerate(Degeneracy::SingularSystem));
     }
-    let x = chol.solve(&atb);
+    let x = chol.solve(&Vector6::from(atb));
     let coeffs = [
         x[0],
         x[1] * inv_s,

@@ -20,7 +20,7 @@
 
 use crate::fit::plane;
 use crate::geom::{add, dot, scale, sub};
-use crate::voxel::{order_key, Voxel};
+use crate::voxel::Voxel;
 
 /// Largest cloud (in voxels) the split runs on: the firmware's grid capacity.
 pub(crate) const MAX_CELLS: usize = 4096;
@@ -141,6 +141,12 @@ const ROWS: [[i16; 2]; 4] = [[0, 1], [1, -1], [1, 0], [1, 1]];
 /// Calls `f(i, j)` for every pair of 26-neighbours `i < j`-in-key-order, each pair once, in one
 /// sweep: as the voxels are visited in key order, the keys sought in each neighbouring row grow
 /// monotonically, so one pointer per row suffices (O(n) for the whole cloud, no searches).
+/// The (x, y) part of [`crate::voxel::order_key`]: rows of the key-sorted cells in ascending order.
+#[inline(always)]
+fn row_key(x: i16, y: i16) -> u32 {
+    (u32::from((x as u16) ^ 0x8000) << 16) | u32::from((y as u16) ^ 0x8000)
+}
+
 fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
     let n = cells.len();
     let mut ptr = [0usize; ROWS.len()];
@@ -157,14 +163,24 @@ fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
             let (Some(ra), Some(rb)) = (a.checked_add(*di), b.checked_add(*dj)) else {
                 continue;
             };
-            // Row (ra, rb), z from c - 1 to c + 1: one interval of packed keys.
-            let lo = order_key([ra, rb, c.saturating_sub(1)]);
-            let hi = order_key([ra, rb, c.saturating_add(1)]);
-            while ptr[r] < n && cells[ptr[r]].order_key() < lo {
+            // Row (ra, rb), z from c - 1 to c + 1. Rows compare as one packed u32 and z on
+            // its own: 64-bit keys cost twice the instructions on the M4F.
+            let row = row_key(ra, rb);
+            let (z_lo, z_hi) = (c.saturating_sub(1), c.saturating_add(1));
+            while ptr[r] < n {
+                let [x, y, z] = cells[ptr[r]].key();
+                let at = row_key(x, y);
+                if at > row || (at == row && z >= z_lo) {
+                    break;
+                }
                 ptr[r] += 1;
             }
             let mut q = ptr[r];
-            while q < n && cells[q].order_key() <= hi {
+            while q < n {
+                let [x, y, z] = cells[q].key();
+                if row_key(x, y) != row || z > z_hi {
+                    break;
+                }
                 if q != i {
                     f(i, q);
                 }

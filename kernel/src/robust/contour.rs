@@ -129,6 +129,59 @@ struct Sample {
     residual_mm: f32,
 }
 
+/// What [`trace`] needs to classify a cell (see [`Sampler::sample`]).
+struct Sampler<'a, G> {
+    gate: G,
+    frame: &'a Frame,
+    surface: &'a QuadricSurface,
+    norm: &'a Normaliser,
+    max_rho: f32,
+    side: Side,
+}
+
+impl<G: Fn([f32; 3]) -> bool> Sampler<'_, G> {
+    /// The cell as a [`Sample`], unless it is off the gate, far behind the lip surface or
+    /// beyond `max_rho`. Always inlined into the passes' loops: at opt-level "s" a call per
+    /// cell through the iterator adapter, returning the sample through memory, cost about a
+    /// fifth of the trace on the M4F.
+    #[inline(always)]
+    fn sample(&self, c: &Voxel) -> Option<Sample> {
+        let p = c.centroid_mm();
+        if !(self.gate)(p) {
+            return None;
+        }
+        let l = self.frame.to_local(p);
+        let r = l[2] - self.surface.height_mm(l[0], l[1]);
+        // The outer border lies on the skin, below the lip surface; the cavity, which is
+        // far behind it too, is never outermost.
+        let behind = match self.side {
+            Side::Inner => BEHIND_MM,
+            Side::Outer => OUTER_BEHIND_MM,
+        };
+        if r < -behind {
+            return None;
+        }
+        let (e1, e2) = self.norm.normalise(l[0], l[1]);
+        let rho = crate::math::sqrt(e1 * e1 + e2 * e2);
+        if !(rho <= self.max_rho) {
+            return None;
+        }
+        let (du, dv) = (l[0] - self.norm.centre[0], l[1] - self.norm.centre[1]);
+        let dist_mm = crate::math::sqrt(du * du + dv * dv);
+        let (key, dist_mm) = match self.side {
+            Side::Inner => (rho, dist_mm),
+            Side::Outer => (-rho, -dist_mm),
+        };
+        Some(Sample {
+            sector: sector(e1, e2),
+            key,
+            dist_mm,
+            local: l,
+            residual_mm: r,
+        })
+    }
+}
+
 /// Traces a contour. `max_rho` bounds how far (in normaliser units) a contour point may be
 /// from the centre.
 pub(crate) fn trace(
@@ -140,50 +193,20 @@ pub(crate) fn trace(
     max_rho: f32,
     side: Side,
 ) -> Contour {
-    let gate = &gate;
-    let samples = || {
-        cells.iter().filter_map(move |c| {
-            let p = c.centroid_mm();
-            if !gate(p) {
-                return None;
-            }
-            let l = frame.to_local(p);
-            let r = l[2] - surface.height_mm(l[0], l[1]);
-            // The outer border lies on the skin, below the lip surface; the cavity, which is
-            // far behind it too, is never outermost.
-            let behind = match side {
-                Side::Inner => BEHIND_MM,
-                Side::Outer => OUTER_BEHIND_MM,
-            };
-            if r < -behind {
-                return None;
-            }
-            let (e1, e2) = norm.normalise(l[0], l[1]);
-            let rho = crate::math::sqrt(e1 * e1 + e2 * e2);
-            if !(rho <= max_rho) {
-                return None;
-            }
-            let (du, dv) = (l[0] - norm.centre[0], l[1] - norm.centre[1]);
-            let dist_mm = crate::math::sqrt(du * du + dv * dv);
-            let (key, dist_mm) = match side {
-                Side::Inner => (rho, dist_mm),
-                Side::Outer => (-rho, -dist_mm),
-            };
-            Some(Sample {
-                sector: sector(e1, e2),
-                key,
-                dist_mm,
-                local: l,
-                residual_mm: r,
-            })
-        })
+    let sampler = Sampler {
+        gate,
+        frame,
+        surface,
+        norm,
+        max_rho,
+        side,
     };
     // Pass 1: the boundary-most lip point per sector, and how far in occluders reach.
     let mut first_dist = [f32::INFINITY; BINS];
     let mut first_key = [f32::INFINITY; BINS];
     let mut first_w = [0.0f32; BINS];
     let mut front_key = [f32::INFINITY; BINS];
-    for s in samples() {
+    for s in cells.iter().filter_map(|c| sampler.sample(c)) {
         if s.residual_mm > FRONT_MM {
             front_key[s.sector] = front_key[s.sector].min(s.key);
         } else if s.key < first_key[s.sector] {
@@ -197,7 +220,7 @@ pub(crate) fn trace(
     let mut crest = [f32::INFINITY; BINS];
     if side == Side::Inner {
         crest = [f32::NEG_INFINITY; BINS];
-        for s in samples() {
+        for s in cells.iter().filter_map(|c| sampler.sample(c)) {
             if s.residual_mm <= FRONT_MM && s.dist_mm <= first_dist[s.sector] + CREST_WINDOW_MM {
                 crest[s.sector] = crest[s.sector].max(s.residual_mm);
             }
@@ -211,7 +234,7 @@ pub(crate) fn trace(
         occluded: 0,
         edge_offset_mm: 0.0,
     };
-    for s in samples() {
+    for s in cells.iter().filter_map(|c| sampler.sample(c)) {
         let b = s.sector;
         let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - CREST_DROP_MM;
         if s.residual_mm <= FRONT_MM && near_crest && s.key < best_key[b] {

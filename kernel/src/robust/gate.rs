@@ -314,15 +314,18 @@ fn ransac_plane_among(
         let to_beat = best.map_or(0, |(s, _)| s + 1);
         let mut left = n.div_ceil(stride) as u32;
         let mut score = 0u32;
-        for c in cells.iter().step_by(stride) {
+        // An index loop rather than `step_by`: fewer instructions on the M4F at opt-level "s".
+        let mut i = 0;
+        while i < n {
             if score + left < to_beat {
                 break;
             }
             left -= 1;
-            let p = c.centroid_mm();
+            let p = cells[i].centroid_mm();
             if usable(p) && hyp.signed_distance_mm(p).abs() < PLANE_BAND_MM {
                 score += 1;
             }
+            i += stride;
         }
         if score >= to_beat && best.is_none_or(|(s, _)| score > s) {
             best = Some((score, hyp));

@@ -125,11 +125,12 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
             .map(|c| c.centroid_mm())
             .filter(|p| gate.contains(*p))
     };
+    // Each selection is made on the points' lip-frame coordinates, which the fits take as
+    // they are (one conversion per point and pass).
+    let local = || pts().map(|p| frame.to_local(p));
     let band = gate::PLANE_BAND_MM + 1.0;
-    let mut surface = quadric::fit_surface_only(
-        pts().filter(|p| libm::fabsf(frame.to_local(*p)[2]) < band),
-        &frame,
-    )?;
+    let mut surface =
+        quadric::fit_surface_only_local(local().filter(|l| libm::fabsf(l[2]) < band), &frame)?;
     // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
     // the inner lip wall stop pulling the lip surface back into the opening. Only the last
     // fit's metrics are kept.
@@ -137,14 +138,14 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     let last = SURFACE_BEHIND_SCHEDULE_MM[REFITS - 1];
     for &behind in &SURFACE_BEHIND_SCHEDULE_MM[..REFITS - 1] {
         let s = surface;
-        surface = quadric::fit_surface_only(
-            pts().filter(|p| (-behind..=FRONT_MM).contains(&s.residual_mm(*p))),
+        surface = quadric::fit_surface_only_local(
+            local().filter(|l| (-behind..=FRONT_MM).contains(&s.residual_local_mm(*l))),
             &frame,
         )?;
     }
     let s = surface;
-    let (surface, metrics) = quadric::fit_surface(
-        pts().filter(|p| (-last..=FRONT_MM).contains(&s.residual_mm(*p))),
+    let (surface, metrics) = quadric::fit_surface_local(
+        local().filter(|l| (-last..=FRONT_MM).contains(&s.residual_local_mm(*l))),
         &frame,
     )?;
     let mut a = Analysis {
@@ -160,10 +161,9 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
         cavity_centroid: [0.0; 2],
     };
     let (mut s_sum, mut c_sum) = ([0.0f32; 2], [0.0f32; 2]);
-    for p in pts() {
+    for l in local() {
         a.gated += 1;
-        let l = frame.to_local(p);
-        let r = l[2] - surface.height_mm(l[0], l[1]);
+        let r = surface.residual_local_mm(l);
         if r > FRONT_MM {
             a.front_points += 1;
         } else if r >= -BEHIND_MM {
