@@ -177,7 +177,7 @@ pub fn moments<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<Moment
 }
 
 /// Eigen-decomposition of a symmetric 3x3 matrix: eigenvalues ascending, eigenvectors as the
-/// matching unit vectors. Bounded by [`EIGEN_MAX_ITER`].
+/// matching unit vectors. Bounded by `EIGEN_MAX_ITER` iterations.
 pub fn sym_eigen3(m: [[f32; 3]; 3]) -> Result<([f32; 3], [[f32; 3]; 3]), Error> {
     let mat = Matrix3::from_fn(|i, j| m[i][j]);
     if !mat.iter().all(|v| v.is_finite()) {

@@ -138,15 +138,16 @@ fn neighbour(key: [i16; 3], d: [i16; 3]) -> Option<[i16; 3]> {
 /// Forward-neighbour rows `(di, dj)`: with `(0, 0)` for `k + 1` these cover [`FORWARD`].
 const ROWS: [[i16; 2]; 4] = [[0, 1], [1, -1], [1, 0], [1, 1]];
 
-/// Calls `f(i, j)` for every pair of 26-neighbours `i < j`-in-key-order, each pair once, in one
-/// sweep: as the voxels are visited in key order, the keys sought in each neighbouring row grow
-/// monotonically, so one pointer per row suffices (O(n) for the whole cloud, no searches).
-/// The (x, y) part of [`crate::voxel::order_key`]: rows of the key-sorted cells in ascending order.
+/// The (x, y) part of [`crate::voxel::order_key`]: the rows of the key-sorted cells, in
+/// ascending order.
 #[inline(always)]
 fn row_key(x: i16, y: i16) -> u32 {
     (u32::from((x as u16) ^ 0x8000) << 16) | u32::from((y as u16) ^ 0x8000)
 }
 
+/// Calls `f(i, j)` for every pair of 26-neighbours `i < j`-in-key-order, each pair once, in one
+/// sweep: as the voxels are visited in key order, the keys sought in each neighbouring row grow
+/// monotonically, so one pointer per row suffices (O(n) for the whole cloud, no searches).
 fn for_each_neighbour_pair(cells: &[Voxel], mut f: impl FnMut(usize, usize)) {
     let n = cells.len();
     let mut ptr = [0usize; ROWS.len()];
@@ -219,13 +220,6 @@ fn core_voxels(cells: &[Voxel]) -> Bits {
     bits
 }
 
-/// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
-/// them (the face and everything behind it). `cells` must be sorted by key (as
-/// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
-/// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
-// Never inlined, nor are the two steps it calls: their 4.1 and 8.6 KiB frames must be gone
-// before the estimate's own deep frames start (inlined into `Estimator::finish`, the two add
-// up and overflow a 32 KiB MCU stack), and must not be live at the same time.
 /// The TLS plane of one component, if it spreads enough to be a face: a strip (one lip on
 /// its own) does not define a plane to be in front of.
 fn component_plane(cells: &[Voxel], cc: &Components<'_>, root: usize) -> Option<plane::PlaneFit> {
@@ -302,6 +296,13 @@ fn hidden_face(
     best
 }
 
+/// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
+/// them (the face and everything behind it). `cells` must be sorted by key (as
+/// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling
+/// off (`voxel_on == false`) or more than [`MAX_CELLS`] voxels nothing changes.
+// Never inlined, nor are the two steps it calls: their 4.1 and 8.6 KiB frames must be gone
+// before the estimate's own deep frames start (inlined into `Estimator::finish`, the two add
+// up and overflow a 32 KiB MCU stack), and must not be live at the same time.
 #[inline(never)]
 pub(crate) fn drop_occluders(cells: &mut [Voxel], voxel_on: bool) -> usize {
     let n = cells.len();
