@@ -13,17 +13,18 @@
 //!   --budget-ms MS       time budget per (scene, mode, voxel) cell (default 400)
 //!   --min-runs N         at least N timed runs per cell (default 7)
 //!   --quick              budget 100 ms, at least 3 runs
-//!   --no-runs            time only the shipped row feed (not the masked-run variant)
+//!   --no-runs            time only the row feed (not the masked-run feed `mouthpose fit` uses)
 //! ```
 //!
 //! One run = `Estimator::begin` + the frame + `finish` (gating, fits, pose), on an estimator
 //! whose storage is reused from run to run as on a device; file reading is not timed. The
 //! frame goes in two ways, both through the kernel's public API:
-//! - `ours_<mode>`: every image row through `push_depth_row`, as `mouthpose fit` does
-//!   (`run::feed`): the kernel looks at every pixel of the frame;
+//! - `ours_<mode>`: every image row through `push_depth_row` (the kernel's row interface, as
+//!   a device streaming whole rows would use it): the kernel looks at every pixel;
 //! - `ours_<mode>_runs`: the runs of masked pixels, found 16 mask bytes at a time
-//!   (`support::masked_runs`, timed too), through `push_depth_run`: the same points in the
-//!   same order, so the same estimate, without the per-pixel scan in the kernel.
+//!   (`run::masked_runs`, timed too), through `push_depth_run`, as `mouthpose fit` does
+//!   (`run::feed`, fourth session on): the same points in the same order, so the same
+//!   estimate, without the per-pixel scan in the kernel.
 //!
 //! Both modes get the mouth state, as the paper's segmenter gives it (and as the peer gets
 //! it). Under `cargo test` (no `--bench` argument) it runs every mode and feed once on the 1k
@@ -156,9 +157,9 @@ fn load_scenes(dir: &Path, sizes: &[usize]) -> anyhow::Result<Vec<Timed>> {
 /// How the frame reaches the kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Feed {
-    /// Whole rows, `push_depth_row` (what `mouthpose fit` does).
+    /// Whole rows, `push_depth_row` (the kernel's row interface).
     Rows,
-    /// Runs of masked pixels, `push_depth_run`.
+    /// Runs of masked pixels, `push_depth_run` (what `mouthpose fit` does: `run::feed`).
     Runs,
 }
 
@@ -171,7 +172,7 @@ fn one_run(
     est.begin(cfg)?;
     match (feed, input) {
         (
-            Feed::Runs,
+            Feed::Rows,
             Input::Depth {
                 depth,
                 mask,
@@ -179,14 +180,13 @@ fn one_run(
             },
         ) => {
             let w = depth.width as usize;
-            let mut result = Ok(());
-            support::masked_runs(&mask.data, w, |v, u0, u1| {
-                if result.is_ok() {
-                    let d = &depth.data[v * w + u0..v * w + u1];
-                    result = est.push_depth_run(intrinsics, v as u16, u0 as u16, d);
-                }
-            });
-            result?;
+            for v in 0..depth.height as usize {
+                let (d, m) = (
+                    &depth.data[v * w..(v + 1) * w],
+                    &mask.data[v * w..(v + 1) * w],
+                );
+                est.push_depth_row(intrinsics, v as u16, d, m)?;
+            }
         }
         _ => run::feed(est, input)?,
     }

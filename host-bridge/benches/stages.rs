@@ -73,11 +73,11 @@ fn deproject(c: &mut Criterion, scenes: &[BenchScene]) {
             })
         });
         // The runs of masked pixels, found 16 mask bytes at a time, through `deproject_run`:
-        // what feeding the kernel runs instead of rows would cost.
+        // what `mouthpose fit` feeds the kernel (`run::feed`) instead of whole rows.
         g.bench_with_input(BenchmarkId::new("masked_runs", s.points), s, |b, _| {
             b.iter(|| {
                 let mut acc = [0.0f32; 3];
-                support::masked_runs(&mask.data, w, |v, u0, u1| {
+                run::masked_runs(&mask.data, w, |v, u0, u1| {
                     let d = &depth.data[v * w + u0..v * w + u1];
                     let _ = camera::deproject_run(&k, v as u16, u0 as u16, d, |p| {
                         acc[0] += p[0];
@@ -90,7 +90,7 @@ fn deproject(c: &mut Criterion, scenes: &[BenchScene]) {
         });
         // The same runs found beforehand: deprojection alone, the per-point cost.
         let mut runs: Vec<(u16, u16, &[u16])> = Vec::new();
-        support::masked_runs(&mask.data, w, |v, u0, u1| {
+        run::masked_runs(&mask.data, w, |v, u0, u1| {
             runs.push((v as u16, u0 as u16, &depth.data[v * w + u0..v * w + u1]));
         });
         g.bench_with_input(BenchmarkId::new("points_only", s.points), s, |b, _| {

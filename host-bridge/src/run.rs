@@ -57,19 +57,59 @@ pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), 
             mask,
             intrinsics,
         } => {
+            // The runs of masked pixels, through `push_depth_run`: the same points in the same
+            // order as whole rows through `push_depth_row`, so the same estimate bit for bit
+            // (tests/pipeline.rs checks it), without the kernel looking at every unmasked
+            // pixel (docs/BENCHMARKS.md: 0.1-0.5 ms per 848 x 480 frame).
             let w = depth.width as usize;
-            for v in 0..depth.height as usize {
-                let row = v as u16;
-                estimator.push_depth_row(
-                    intrinsics,
-                    row,
-                    &depth.data[v * w..(v + 1) * w],
-                    &mask.data[v * w..(v + 1) * w],
-                )?;
-            }
+            let mut fed = Ok(());
+            masked_runs(&mask.data, w, |v, u0, u1| {
+                if fed.is_ok() {
+                    fed = estimator.push_depth_run(
+                        intrinsics,
+                        v as u16,
+                        u0 as u16,
+                        &depth.data[v * w + u0..v * w + u1],
+                    );
+                }
+            });
+            fed?;
         }
     }
     Ok(())
+}
+
+/// Calls `run(row, u_start, u_end)` for every run of consecutive nonzero mask bytes of a
+/// `width`-pixel-wide mask, row by row (a `width` of 0 has none). Zero bytes are skipped 16 at
+/// a time, so a mostly empty frame costs about one comparison per 16 pixels.
+pub fn masked_runs(mask: &[u8], width: usize, mut run: impl FnMut(usize, usize, usize)) {
+    const CHUNK: usize = 16;
+    if width == 0 {
+        return;
+    }
+    for (v, row) in mask.chunks_exact(width).enumerate() {
+        let mut u = 0;
+        while u < width {
+            while let Some(chunk) = row.get(u..u + CHUNK) {
+                // (`get` gave exactly CHUNK bytes; the fallback only keeps this panic-free.)
+                if u128::from_ne_bytes(chunk.try_into().unwrap_or([1; CHUNK])) != 0 {
+                    break;
+                }
+                u += CHUNK;
+            }
+            while u < width && row[u] == 0 {
+                u += 1;
+            }
+            if u == width {
+                break;
+            }
+            let start = u;
+            while u < width && row[u] != 0 {
+                u += 1;
+            }
+            run(v, start, u);
+        }
+    }
 }
 
 /// Resolves the anchor: Open3D anchoring needs the cloud's min bound.

@@ -212,6 +212,35 @@ fn a_closed_mouth_without_an_outer_border_is_low_quality() {
     assert_eq!(e.quality.arc_coverage, 0.0);
 }
 
+/// `mouthpose fit` feeds a depth frame as runs of masked pixels (`run::feed`): the estimate
+/// must be the one whole rows give, bit for bit, in both modes and every state, with a spoon
+/// too (its masked runs are broken by zero depths and mask holes).
+#[test]
+fn the_cli_run_feed_gives_the_row_feed_estimate() {
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        for perturb in [Perturb::None, Perturb::Spoon] {
+            let s = &scenes(state, perturb, 1)[0];
+            let input = mouthpose::input::Input::Depth {
+                depth: s.depth.clone(),
+                mask: s.mask.clone(),
+                intrinsics: s.intrinsics,
+            };
+            for mode in [Mode::Robust, Mode::Paper] {
+                let cfg = Config {
+                    mode,
+                    ..Config::default()
+                };
+                let rows = run_depth(s, &cfg);
+                let mut est =
+                    Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
+                est.begin(&cfg).expect("begin");
+                mouthpose::run::feed(&mut est, &input).expect("feed");
+                assert_eq!(est.finish(), rows, "{state:?} {perturb:?} {mode:?}");
+            }
+        }
+    }
+}
+
 #[test]
 fn depth_rows_and_the_deprojected_cloud_give_the_same_estimate() {
     for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {

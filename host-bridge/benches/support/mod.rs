@@ -255,34 +255,3 @@ pub fn bench_mode() -> bool {
 pub fn kernel_state(s: MouthState) -> mouthpose_kernel::MouthState {
     s.into()
 }
-
-/// Calls `run(row, u_start, u_end)` for every run of consecutive nonzero mask bytes of a
-/// `width`-pixel-wide mask, row by row. Zero bytes are skipped 16 at a time, so a mostly
-/// empty frame costs about one comparison per 16 pixels: the host-side alternative to handing
-/// the kernel whole rows (`push_depth_row` looks at every pixel).
-pub fn masked_runs(mask: &[u8], width: usize, mut run: impl FnMut(usize, usize, usize)) {
-    const CHUNK: usize = 16;
-    for (v, row) in mask.chunks_exact(width).enumerate() {
-        let mut u = 0;
-        while u < width {
-            while let Some(chunk) = row.get(u..u + CHUNK) {
-                let bytes: [u8; CHUNK] = chunk.try_into().expect("CHUNK bytes");
-                if u128::from_ne_bytes(bytes) != 0 {
-                    break;
-                }
-                u += CHUNK;
-            }
-            while u < width && row[u] == 0 {
-                u += 1;
-            }
-            if u == width {
-                break;
-            }
-            let start = u;
-            while u < width && row[u] != 0 {
-                u += 1;
-            }
-            run(v, start, u);
-        }
-    }
-}
