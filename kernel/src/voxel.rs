@@ -441,23 +441,15 @@ fn sort_by_key(cells: &mut [Voxel]) {
         cells.sort_unstable_by_key(Voxel::order_key);
         return;
     }
-    let mut at = 0;
-    while at < cells.len() {
-        let len = run_len(&cells[at..], 0);
-        let slab = &mut cells[at..at + len];
-        at += len;
+    for_each_run(cells, 0, |slab| {
         if !bucket(slab, 1, &mut start, &mut end) {
             slab.sort_unstable_by_key(Voxel::order_key);
-            continue;
+            return;
         }
-        let mut r = 0;
-        while r < slab.len() {
-            let len = run_len(&slab[r..], 1);
-            let row = &mut slab[r..r + len];
-            r += len;
+        for_each_run(slab, 1, |row| {
             if row.len() > SORT_SHORT_ROW {
                 row.sort_unstable_by_key(Voxel::order_key);
-                continue;
+                return;
             }
             for i in 1..row.len() {
                 let mut j = i;
@@ -466,8 +458,8 @@ fn sort_by_key(cells: &mut [Voxel]) {
                     j -= 1;
                 }
             }
-        }
-    }
+        });
+    });
 }
 
 /// Groups `cells` by `key[axis]`, ascending, in place (American flag sort), if the key range
@@ -513,15 +505,17 @@ fn bucket(
     true
 }
 
-/// Length of the run of cells with the first cell's `key[axis]` at the front of `cells`
-/// (at least 1 unless `cells` is empty).
-fn run_len(cells: &[Voxel], axis: usize) -> usize {
-    cells.first().map_or(0, |f| {
-        cells
+/// Calls `f` on each run of consecutive cells with equal `key[axis]`, in order.
+fn for_each_run(cells: &mut [Voxel], axis: usize, mut f: impl FnMut(&mut [Voxel])) {
+    let mut at = 0;
+    while let Some(first) = cells.get(at).map(|c| c.key[axis]) {
+        let len = cells[at..]
             .iter()
-            .take_while(|c| c.key[axis] == f.key[axis])
-            .count()
-    })
+            .take_while(|c| c.key[axis] == first)
+            .count();
+        f(&mut cells[at..at + len]);
+        at += len;
+    }
 }
 
 #[cfg(test)]
