@@ -188,6 +188,72 @@ fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
     }
 }
 
+/// A spoon that hides most of a half-open opening leaves too short an arc of the inner
+/// contour for an ellipse ("no contour found" before). With the state given, the estimate
+/// comes from the lips' outer border and the traced arc, and says it is partial and low
+/// quality (development sets, `docs/DEVELOPING.md`: seed 4242 `half_open_spoon_0000` and seed
+/// 2027 `half_open_spoon_0004` 2.8 and 2.5 deg off when this was written; seed 2027
+/// `half_open_spoon_0002` and `_0016`, where the spoon took the lip surface, 53 deg off).
+#[test]
+fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::HalfOpen),
+        ..Config::default()
+    };
+    for (seed, index, max_deg) in [
+        (4242, 0, Some(6.0)),
+        (2027, 4, Some(6.0)),
+        (2027, 2, None),
+        (2027, 16, None),
+    ] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(SynthState::HalfOpen, Perturb::Spoon, 35.0, [200.0, 350.0]),
+            synth::scene_seed(seed, SynthState::HalfOpen, Perturb::Spoon, index),
+        );
+        let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
+        assert_eq!(e.state, MouthState::HalfOpen);
+        assert!(matches!(e.model, mouthpose_kernel::Model::Ellipse(_)));
+        assert!(e.quality.is_low(), "{seed}/{index}: {:?}", e.quality);
+        assert!(
+            e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR),
+            "{seed}/{index}: {:?}",
+            e.quality
+        );
+        if let Some(max_deg) = max_deg {
+            let angle = deg(e.pose.normal, f3(s.truth.normal));
+            assert!(angle <= max_deg, "{seed}/{index}: {angle:.1} deg off");
+        }
+    }
+}
+
+/// An opening's centre is the centre of its inner contour at the contour's mean depth
+/// (`docs/GROUND_TRUTH.md`). The contour is bowl-shaped (corners 1-4 mm deeper than the top
+/// and bottom middle); the plane model's value at the centre is the middle's depth, which put
+/// half-open centres a median 1.2 mm in front of the truth (also on these scenes); the estimate takes
+/// the bowl's mean along the fitted curve. Signed depth error along the true normal (positive:
+/// in front), median over 12 clean scenes per state.
+#[test]
+fn an_opening_centre_lies_at_the_contours_mean_depth() {
+    for state in [SynthState::HalfOpen, SynthState::Open] {
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let mut along = vec![];
+        for s in scenes(state, Perturb::None, 12) {
+            let e = run_depth(&s, &cfg).expect("an estimate");
+            let (c, t, n) = (e.pose.centre_mm, f3(s.truth.centre_mm), f3(s.truth.normal));
+            along.push((c[0] - t[0]) * n[0] + (c[1] - t[1]) * n[1] + (c[2] - t[2]) * n[2]);
+        }
+        along.sort_by(f32::total_cmp);
+        let median = along[along.len() / 2];
+        assert!(
+            median.abs() <= 0.6,
+            "{state:?}: median depth error {median:.2} mm ({along:?})"
+        );
+    }
+}
+
 /// A mask eroded into the lips leaves no outer border on the skin (development set seed
 /// 2027, scene `closed_poor_seg_0004`): the closed mouth's facing then comes from the lip
 /// surface, 26 deg off here, and the estimate must say so (it claimed quality 0.96).

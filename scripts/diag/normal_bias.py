@@ -44,6 +44,8 @@ for st in ('closed','half_open','open'):
     a=np.array([r[2][:2] for r in rows if r[1]==st and r[2]])
     if len(a)==0: continue
     print(st,len(a),'mean ex %.2f ey %.2f  std ex %.2f ey %.2f  |e| mean %.2f'%(a[:,0].mean(),a[:,1].mean(),a[:,0].std(),a[:,1].std(),np.hypot(a[:,0],a[:,1]).mean()))
+    C=np.array([r[2][3] for r in rows if r[1]==st and r[2]])
+    print('   centre error, head frame (x across, y down, z: negative = in front): mean %s median %s mm; median |c| %.2f mm'%(np.round(C.mean(0),2),np.round(np.median(C,0),2),np.median(np.linalg.norm(C,axis=1))))
     # correlation with pitch/yaw
     P=np.array([r[2][4] for r in rows if r[1]==st and r[2]])
     for k,nm in enumerate(('yaw','pitch','roll')):

@@ -225,6 +225,13 @@ impl Curve {
             Curve::Circle(c) => c.centre_mm,
         }
     }
+    /// (semi-major, semi-minor), mm.
+    fn semi_axes_mm(&self) -> (f32, f32) {
+        match self {
+            Curve::Ellipse(e) => (e.semi_major_mm, e.semi_minor_mm),
+            Curve::Circle(c) => (c.radius_mm, c.radius_mm),
+        }
+    }
 }
 
 fn uv(p: [f32; 3]) -> [f32; 2] {
@@ -296,12 +303,12 @@ const PLANE_TERMS: usize = 5;
 /// the inner contour (corners deeper than top and bottom) whatever its axis, so that a
 /// partially traced contour does not tilt the plane; on a closed curve `e2²` is a combination
 /// of `1` and `e1²` and is left out. Falls back to the plane alone when the quadratic terms
-/// are not determined. Returns (local normal, `α`, metrics).
+/// are not determined.
 fn contour_plane(
     contour: &mut Contour,
     centre: [f32; 2],
     axis: (f32, f32),
-) -> Result<([f32; 3], f32, FitMetrics), Error> {
+) -> Result<ContourPlane, Error> {
     type M = nalgebra::SMatrix<f32, PLANE_TERMS, PLANE_TERMS>;
     type V = nalgebra::SVector<f32, PLANE_TERMS>;
     let basis = |p: [f32; 3], s: f32, with_bowl: bool| -> V {
@@ -374,7 +381,77 @@ fn contour_plane(
     let metrics = quadric::metrics(contour.iter(), |p| (p[2], model(&c, p)));
     let (k, s) = c;
     let n = normalize([-k[1] / s, -k[2] / s, 1.0]).ok_or(Error::NonFiniteInput)?;
-    Ok((n, k[0], metrics))
+    Ok(ContourPlane {
+        normal_local: n,
+        w_centre_mm: k[0],
+        bowl: Bowl {
+            kappa: k[3],
+            scale_mm: s,
+        },
+        metrics,
+    })
+}
+
+/// The bowl of [`contour_plane`]'s model along the curve's major axis: `κ e1²`, `e1` in units
+/// of `scale_mm` (`κ` is 0 when the plane was fitted without the bowl terms).
+#[derive(Debug, Clone, Copy)]
+struct Bowl {
+    kappa: f32,
+    scale_mm: f32,
+}
+
+/// Arc-length samples of [`Bowl::mean_on_ellipse_mm`].
+const RIM_SAMPLES: usize = 64;
+
+impl Bowl {
+    /// The bowl's mean over the ellipse (semi-axes `a_mm` along the model's major axis, `b_mm`
+    /// across, around its centre), weighted by arc length, mm: how far the contour's mean
+    /// depth lies from its depth at the centre. The `μ e1 e2` term averages to zero on a
+    /// centred ellipse. [`RIM_SAMPLES`] samples, the angle stepped by a rotation.
+    fn mean_on_ellipse_mm(&self, a_mm: f32, b_mm: f32) -> f32 {
+        if self.kappa == 0.0 || !(self.scale_mm > 0.0) {
+            return 0.0;
+        }
+        let step = core::f32::consts::TAU / RIM_SAMPLES as f32;
+        let (sin_step, cos_step) = (libm::sinf(step), libm::cosf(step));
+        let (mut cos_t, mut sin_t) = (1.0f32, 0.0f32);
+        let (mut sum, mut length) = (0.0f32, 0.0f32);
+        for _ in 0..RIM_SAMPLES {
+            let ds = crate::math::hypot(a_mm * sin_t, b_mm * cos_t);
+            sum += ds * cos_t * cos_t;
+            length += ds;
+            (cos_t, sin_t) = (
+                cos_t * cos_step - sin_t * sin_step,
+                sin_t * cos_step + cos_t * sin_step,
+            );
+        }
+        if !(length > 0.0) {
+            return 0.0;
+        }
+        let e1_scale = a_mm / self.scale_mm;
+        self.kappa * e1_scale * e1_scale * sum / length
+    }
+}
+
+/// What [`contour_plane`] fitted.
+#[derive(Debug, Clone, Copy)]
+struct ContourPlane {
+    /// The plane's normal, lip frame (not yet oriented).
+    normal_local: [f32; 3],
+    /// `α`: the model's depth at the curve's centre (lip-frame w, mm).
+    w_centre_mm: f32,
+    bowl: Bowl,
+    metrics: FitMetrics,
+}
+
+impl ContourPlane {
+    /// The depth (lip-frame w, mm) of the contour's plane at the curve's centre: the mean depth
+    /// of the contour along the curve (semi-axes `a_mm`, `b_mm`), which is where the truth
+    /// puts an opening's centre (docs/GROUND_TRUTH.md), not the depth of its top and bottom
+    /// middle (`α`), which the bowl puts 0.3-2 mm in front of it.
+    fn mean_depth_mm(&self, a_mm: f32, b_mm: f32) -> f32 {
+        self.w_centre_mm + self.bowl.mean_on_ellipse_mm(a_mm, b_mm)
+    }
 }
 
 /// The contour path for an open or half-open mouth (or the attempt, in auto mode).
@@ -510,10 +587,19 @@ fn opening(
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Opening, Error> {
     let (state, source, mut r) = match policy {
-        StatePolicy::Given(s) => {
-            let r = trace_and_fit(cells, a, Some(s == MouthState::Open))?;
-            (s, StateSource::Given, r)
-        }
+        StatePolicy::Given(s) => match trace_and_fit(cells, a, Some(s == MouthState::Open)) {
+            Ok(r) => (s, StateSource::Given, r),
+            // Most of the opening hidden (a spoon, a mask eroded into the lips): the lips'
+            // outer border still faces where the face faces.
+            Err(
+                e @ (Error::Degenerate(_) | Error::TooFewPoints { .. } | Error::NotConverged(_)),
+            ) => {
+                return partial_opening(cells, a, s, flags, counts, contour_sink)
+                    .map(Opening::Estimate)
+                    .map_err(|_| e);
+            }
+            Err(e) => return Err(e),
+        },
         StatePolicy::Auto => match trace_and_fit(cells, a, None) {
             Ok(r) => {
                 // The model was chosen from the first contour round's shape; the second
@@ -547,15 +633,11 @@ fn opening(
     if filled {
         flags |= QualityFlags::STATE_MISMATCH;
     }
-    match open_estimate(
-        cells,
-        a,
-        &mut r,
-        (state, source),
-        flags,
-        counts,
-        contour_sink,
-    ) {
+    let mut contour_sink = contour_sink;
+    let reborrow = contour_sink
+        .as_mut()
+        .map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
+    match open_estimate(cells, a, &mut r, (state, source), flags, counts, reborrow) {
         Ok(mut e) => {
             if filled {
                 e.quality.score *= Quality::DISTRUST_FACTOR;
@@ -564,8 +646,133 @@ fn opening(
         }
         // In auto mode an opening that cannot be fitted is taken for a closed mouth.
         Err(Error::Degenerate(_)) if source == StateSource::Auto => Ok(Opening::Closed),
+        Err(e @ Error::Degenerate(_)) => {
+            partial_opening(cells, a, state, flags, counts, contour_sink)
+                .map(Opening::Estimate)
+                .map_err(|_| e)
+        }
         Err(e) => Err(e),
     }
+}
+
+/// Largest plausible semi-axis of an opening, mm (a mouth is at most ~60 mm wide).
+const OPENING_MAX_SEMI_MM: f32 = 35.0;
+
+/// The estimate of a given opening whose inner contour could not be fitted: a spoon or a mask
+/// eroded into the lips leaves too short an arc for an ellipse or a circle (the direct fit of
+/// a short arc is a needle hundreds of mm long). The lips' outer border, if it looks like a lip
+/// outline, gives the centre across the face and the facing (blended with the traced arc's
+/// plane as in [`open_estimate`] when the two agree); the arc's plane gives the depth; the
+/// conic's semi-axes are the arc's extent along the border's axes. Always low quality and
+/// `partial_contour`. Never inlined (its contour must not sit under [`opening`]'s frame).
+#[inline(never)]
+fn partial_opening(
+    cells: &[Voxel],
+    a: &Analysis,
+    state: MouthState,
+    mut flags: u16,
+    counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+) -> Result<Estimate, Error> {
+    let no_contour = Error::Degenerate(Degeneracy::NoContour);
+    let outer = outer_border(cells, a, None).ok_or(no_contour)?;
+    let outer_normal = outer.normal.ok_or(no_contour)?;
+    let c0 = if a.cavity_points >= 8 {
+        a.cavity_centroid
+    } else {
+        a.surface_centroid
+    };
+    let gate = |p: [f32; 3]| a.gate.contains(p);
+    let norm = Normaliser::circle(c0);
+    let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 40.0, Side::Inner);
+    let centre2 = outer.centre;
+    // The arc's extent along the outline's axes, before the plane fit trims it.
+    let (mut sa, mut sb) = (0.0f32, 0.0f32);
+    for p in contour.iter() {
+        let (du, dv) = (p[0] - centre2[0], p[1] - centre2[1]);
+        sa = sa.max(libm::fabsf(du * outer.axis.0 + dv * outer.axis.1));
+        sb = sb.max(libm::fabsf(-du * outer.axis.1 + dv * outer.axis.0));
+    }
+    let (sa, sb) = if state == MouthState::Open {
+        let r = sa.max(sb).clamp(1.0, OPENING_MAX_SEMI_MM);
+        (r, r)
+    } else {
+        (
+            sa.max(sb).clamp(1.0, OPENING_MAX_SEMI_MM),
+            sa.min(sb).clamp(1.0, OPENING_MAX_SEMI_MM),
+        )
+    };
+    if contour.count() < MIN_CONTOUR / 2 {
+        return Err(no_contour);
+    }
+    let plane = contour_plane(&mut contour, centre2, outer.axis)?;
+    let plane_metrics = plane.metrics;
+    let f = &a.frame;
+    let w_c = plane.mean_depth_mm(sa, sb) + contour.edge_offset_mm;
+    let centre = f.to_camera([centre2[0], centre2[1], w_c]);
+    let inner_normal = towards_camera(f.dir_to_camera(plane.normal_local), centre);
+    flags |= QualityFlags::PARTIAL_CONTOUR;
+    let normal = if angle_between_rad(outer_normal, inner_normal) > INNER_OUTER_MAX_RAD {
+        flags |= QualityFlags::INCONSISTENT;
+        outer_normal
+    } else {
+        let w = if state == MouthState::Open {
+            0.5
+        } else {
+            HALF_OPEN_OUTER_WEIGHT
+        };
+        normalize(crate::geom::add(
+            scale(outer_normal, w),
+            scale(inner_normal, 1.0 - w),
+        ))
+        .unwrap_or(outer_normal)
+    };
+    let normal = towards_camera(normal, centre);
+    let x_dir = f.dir_to_camera([outer.axis.0, outer.axis.1, 0.0]);
+    let pose = Pose::new(centre, normal, x_dir).ok_or(no_contour)?;
+    if let Some(sink) = contour_sink {
+        contour.iter().for_each(|p| sink(f.to_camera(p)));
+    }
+    let conic = SpatialConic {
+        frame: pose.frame(),
+        semi_major_mm: sa,
+        semi_minor_mm: sb,
+    };
+    let model = if state == MouthState::Open {
+        Model::Circle(conic)
+    } else {
+        Model::Ellipse(conic)
+    };
+    let traced = contour.count();
+    let coverage = traced as f32 / BINS as f32;
+    let fit = FitMetrics {
+        count: traced as u32,
+        ..plane_metrics
+    };
+    let evidence = StateEvidence {
+        opening_width_mm: 2.0 * sa,
+        opening_height_mm: 2.0 * sb,
+        aspect: sb / sa,
+        cavity_fraction: a.cavity_fraction(),
+    };
+    Ok(Estimate {
+        state,
+        state_source: StateSource::Given,
+        evidence,
+        mode: Mode::Robust,
+        pose,
+        model,
+        fit,
+        points: PointCounts {
+            inliers: traced as u32,
+            ..counts
+        },
+        quality: Quality {
+            score: Quality::DISTRUST_FACTOR * ((coverage - 0.1) / 0.5).clamp(0.0, 1.0),
+            arc_coverage: coverage,
+            flags: QualityFlags(flags),
+        },
+    })
 }
 
 /// Points well inside the traced opening (normalised radius below this) are its interior.
@@ -607,14 +814,18 @@ fn open_estimate(
         Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
         Curve::Circle(_) => (1.0, 0.0),
     };
-    let (n_local, w_c, plane_metrics) = contour_plane(&mut r.contour, centre2, axis)?;
+    let plane = contour_plane(&mut r.contour, centre2, axis)?;
+    let plane_metrics = plane.metrics;
+    let (sa, sb) = r.curve.semi_axes_mm();
     let f = &a.frame;
     // The contour follows the lips' crest; the opening itself (and the reported centre) lies
     // where the visible lip surface ends, behind it. Measured on the synthetic dev set, the
     // crest put the centre 1.9 mm (half-open) and 0.8 mm (open) in front of the true one;
-    // the edge offset leaves 1.4 and 0.2 mm.
-    let centre = f.to_camera([centre2[0], centre2[1], w_c + r.contour.edge_offset_mm]);
-    let inner_normal = towards_camera(f.dir_to_camera(n_local), centre);
+    // the edge offset leaves 1.4 and 0.2 mm, and the contour's mean depth instead of its
+    // middle's about 0.2 mm behind (dev-5, 60 clean openings).
+    let w_c = plane.mean_depth_mm(sa, sb) + r.contour.edge_offset_mm;
+    let centre = f.to_camera([centre2[0], centre2[1], w_c]);
+    let inner_normal = towards_camera(f.dir_to_camera(plane.normal_local), centre);
     let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
@@ -649,10 +860,6 @@ fn open_estimate(
     if let Some(sink) = contour_sink {
         r.contour.iter().for_each(|p| sink(f.to_camera(p)));
     }
-    let (sa, sb) = match r.curve {
-        Curve::Ellipse(e) => (e.semi_major_mm, e.semi_minor_mm),
-        Curve::Circle(c) => (c.radius_mm, c.radius_mm),
-    };
     let conic = SpatialConic {
         frame: pose.frame(),
         semi_major_mm: sa,
@@ -984,7 +1191,7 @@ fn outer_border(
     let f = &a.frame;
     let normal = contour_plane(&mut o.contour, centre, axis)
         .ok()
-        .map(|(n_local, _, _)| towards_camera(f.dir_to_camera(n_local), f.origin_mm));
+        .map(|p| towards_camera(f.dir_to_camera(p.normal_local), f.origin_mm));
     let coverage = o.contour.count() as f32 / BINS as f32;
     let mut offset_mm = 0.0;
     if let Some(n) = normal {
@@ -1018,4 +1225,64 @@ fn outer_border(
         coverage,
         offset_mm,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `κ e1²` averaged by arc length: on a circle of radius `r` the mean of `cos² t` is 1/2;
+    /// on a needle-thin ellipse the arc length goes with `|sin t|` and the mean is 1/3.
+    #[test]
+    fn the_bowl_mean_weights_the_curve_by_arc_length() {
+        let bowl = Bowl {
+            kappa: -1.2,
+            scale_mm: 10.0,
+        };
+        let circle = bowl.mean_on_ellipse_mm(20.0, 20.0);
+        let expect = -1.2 * 4.0 * 0.5;
+        assert!((circle - expect).abs() < 1e-3 * expect.abs(), "{circle}");
+        let needle = bowl.mean_on_ellipse_mm(20.0, 1.0e-3);
+        let expect = -1.2 * 4.0 / 3.0;
+        assert!((needle - expect).abs() < 2e-3 * expect.abs(), "{needle}");
+        // Between the two for an ordinary half-open opening.
+        let oval = bowl.mean_on_ellipse_mm(20.0, 6.0);
+        assert!(oval < -1.2 * 4.0 / 3.0 && oval > -1.2 * 4.0 * 0.5, "{oval}");
+        // No bowl (the plane fitted without its quadratic terms): no shift.
+        let flat = Bowl {
+            kappa: 0.0,
+            scale_mm: 10.0,
+        };
+        assert_eq!(flat.mean_on_ellipse_mm(20.0, 6.0), 0.0);
+    }
+
+    /// The plane's depth at the centre is the contour's mean depth, not its middle's: a bowl
+    /// contour `w = d (m - (x/a)²)` (mean 0 along the curve) gives the centre at `w = 0`.
+    #[test]
+    fn an_opening_centre_lies_at_its_contours_mean_depth() {
+        let (a_mm, b_mm, d_mm) = (20.0f32, 6.0f32, 3.0f32);
+        let bowl_only = Bowl {
+            kappa: 1.0,
+            scale_mm: a_mm,
+        };
+        // m: the arc-length mean of (x/a)² on this ellipse.
+        let m = bowl_only.mean_on_ellipse_mm(a_mm, b_mm);
+        let mut contour = Contour {
+            points: [[0.0; 3]; BINS],
+            traced: [true; BINS],
+            occluded: 0,
+            edge_offset_mm: 0.0,
+        };
+        for (k, p) in contour.points.iter_mut().enumerate() {
+            let t = k as f32 * core::f32::consts::TAU / BINS as f32;
+            let (x, y) = (a_mm * libm::cosf(t), b_mm * libm::sinf(t));
+            *p = [x, y, d_mm * (m - (x / a_mm) * (x / a_mm))];
+        }
+        let plane = contour_plane(&mut contour, [0.0, 0.0], (1.0, 0.0)).expect("a plane");
+        // The middle (x = 0) lies d m in front of the mean.
+        assert!((plane.w_centre_mm - d_mm * m).abs() < 0.05, "{plane:?}");
+        let mean = plane.mean_depth_mm(a_mm, b_mm);
+        assert!(mean.abs() < 0.05, "mean depth {mean} ({plane:?})");
+        assert!(plane.normal_local[2] > 0.999, "{plane:?}");
+    }
 }
