@@ -226,15 +226,23 @@ fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
     }
 }
 
-/// An opening's centre is the centre of its inner contour at the contour's mean depth
-/// (`docs/GROUND_TRUTH.md`). The contour is bowl-shaped (corners 1-4 mm deeper than the top
-/// and bottom middle); the plane model's value at the centre is the middle's depth, which put
-/// half-open centres a median 1.2 mm in front of the truth (also on these scenes); the estimate takes
-/// the bowl's mean along the fitted curve. Signed depth error along the true normal (positive:
-/// in front), median over 12 clean scenes per state.
+/// The centre's depth (`docs/GROUND_TRUTH.md`). An opening's centre is the centre of its
+/// inner contour at the contour's mean depth. The contour is bowl-shaped (corners 1-4 mm
+/// deeper than the top and bottom middle); the plane model's value at the centre is the
+/// middle's depth, which put half-open centres a median 1.2 mm in front of the truth (also on
+/// these scenes); the estimate takes the bowl's mean along the fitted curve. A closed mouth's
+/// centre is on the lip line, at the bottom of the groove where the lips meet; the mean
+/// residual of 1 mm bins read it shallow (0.8 mm in front); the lowest voxel per column is
+/// taken. Signed depth error along the true normal (positive: in front), median over 12 clean
+/// scenes per state, and its bound: measured when this was written, closed 1.02 -> 0.73 mm,
+/// half-open 1.18 -> -0.29 mm (0.29 mm behind).
 #[test]
-fn an_opening_centre_lies_at_the_contours_mean_depth() {
-    for state in [SynthState::HalfOpen, SynthState::Open] {
+fn the_centre_lies_at_the_contours_mean_depth_or_the_grooves_bottom() {
+    for (state, max_mm) in [
+        (SynthState::Closed, 0.85),
+        (SynthState::HalfOpen, 0.6),
+        (SynthState::Open, 0.6),
+    ] {
         let cfg = Config {
             state: StatePolicy::Given(kernel_state(state)),
             ..Config::default()
@@ -248,8 +256,8 @@ fn an_opening_centre_lies_at_the_contours_mean_depth() {
         along.sort_by(f32::total_cmp);
         let median = along[along.len() / 2];
         assert!(
-            median.abs() <= 0.6,
-            "{state:?}: median depth error {median:.2} mm ({along:?})"
+            median.abs() <= max_mm,
+            "{state:?}: median depth error {median:.2} mm > {max_mm} ({along:?})"
         );
     }
 }

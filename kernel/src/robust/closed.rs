@@ -5,7 +5,8 @@
 //! (u along the mouth width, v across it) around the lip points' centroid; in each u column
 //! the lip line is the v cell of lowest mean residual, if it dips at least [`MIN_DIP_MM`] below
 //! the cells [`DIP_SPAN`] mm either side. The columns are binned in [`U_STRIPS`] strips, one pass
-//! over the cells each. Memory: `U_BINS / U_STRIPS * V_BINS * 6` bytes (2.8 KiB) of stack.
+//! over the cells each; one more pass finds the groove's depth at the centre. Memory:
+//! `U_BINS / U_STRIPS * V_BINS * 6` bytes (2.8 KiB) of stack.
 
 use crate::fit::quadric::QuadricSurface;
 use crate::geom::Frame;
@@ -133,7 +134,6 @@ pub(crate) fn lip_line(
     let (p, q, _) = fit_line(&|x| libm::fabsf(x[1] - (p + q * x[0])) <= 2.0).unwrap_or((p, q, 0.0));
     let on_line = |x: &&[f32; 3]| libm::fabsf(x[1] - (p + q * x[0])) <= 2.0;
     let (mut u_lo, mut u_hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    let (mut depth_sum, mut depth_n) = (0.0f32, 0u32);
     for x in s.iter().filter(on_line) {
         u_lo = u_lo.min(x[0]);
         u_hi = u_hi.max(x[0]);
@@ -142,12 +142,51 @@ pub(crate) fn lip_line(
         return None;
     }
     let uc = 0.5 * (u_lo + u_hi);
-    let vc = p + q * uc;
-    // Groove depth near the centre: mean residual of the samples in the middle half.
-    for x in s.iter().filter(on_line) {
-        if libm::fabsf(x[0] - uc) <= 0.25 * (u_hi - u_lo) {
-            depth_sum += x[2];
+    let mut vc = p + q * uc;
+    // The groove near the centre (the middle half of the line): in each column, the lowest lip
+    // voxel within a bin of the line; their mean residual is the groove's depth, their mean
+    // offset from the line the line's position. The lips meet in a cusp and a voxel astride it
+    // averages both flanks, so a bin's mean reads 0.3-0.5 mm shallow, and the line through the
+    // bins' centres is quantised to them (30 clean closed dev-5 mouths: the centre's median
+    // error 1.28 mm with bin means, 0.84 mm of it along the normal; 0.92 and 0.53 mm with the
+    // column minima). The bins' means serve when no voxel is that close.
+    let half = 0.25 * (u_hi - u_lo);
+    let mut column_min = [f32::INFINITY; U_BINS];
+    let mut column_offset = [0.0f32; U_BINS];
+    for c in cells {
+        let pt = c.centroid_mm();
+        if !is_surface(pt) {
+            continue;
+        }
+        let l = frame.to_local(pt);
+        let near_line = libm::fabsf(l[1] - (p + q * l[0])) <= V_BIN_MM;
+        let fu = (l[0] - u0) / U_BIN_MM;
+        if !(libm::fabsf(l[0] - uc) <= half && near_line && fu >= 0.0 && fu < U_BINS as f32) {
+            continue;
+        }
+        let k = fu as usize;
+        let r = l[2] - surface.height_mm(l[0], l[1]);
+        if r < column_min[k] {
+            column_min[k] = r;
+            column_offset[k] = l[1] - (p + q * l[0]);
+        }
+    }
+    let (mut depth_sum, mut offset_sum, mut depth_n) = (0.0f32, 0.0f32, 0u32);
+    for (m, o) in column_min.iter().zip(&column_offset) {
+        if m.is_finite() {
+            depth_sum += m;
+            offset_sum += o;
             depth_n += 1;
+        }
+    }
+    if depth_n > 0 {
+        vc += offset_sum / depth_n as f32;
+    } else {
+        for x in s.iter().filter(on_line) {
+            if libm::fabsf(x[0] - uc) <= half {
+                depth_sum += x[2];
+                depth_n += 1;
+            }
         }
     }
     let groove = if depth_n > 0 {
