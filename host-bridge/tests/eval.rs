@@ -366,6 +366,23 @@ fn check_summary(row: &BTreeMap<String, String>, members: &[&BTreeMap<String, St
             mean(&col(per_scene))
         );
     }
+    // The target mean counts a failure as 180 deg.
+    let fail180: Vec<f64> = members
+        .iter()
+        .map(|r| {
+            if r["ok"] == "true" {
+                f(r, "angle_deg")
+            } else {
+                180.0
+            }
+        })
+        .collect();
+    assert!(
+        close(f(row, "angle_mean_fail180_deg"), mean(&fail180), 2e-4),
+        "angle_mean_fail180_deg: {} vs {} in {row:?}",
+        f(row, "angle_mean_fail180_deg"),
+        mean(&fail180)
+    );
     // The median ranks a failure worst.
     let mut ranked: Vec<f64> = members
         .iter()

@@ -50,7 +50,7 @@ pub const RESULTS_COLUMNS: [&str; 35] = [
 ];
 
 /// The columns of every summary CSV after the table's own keys.
-pub const SUMMARY_COLUMNS: [&str; 20] = [
+pub const SUMMARY_COLUMNS: [&str; 21] = [
     "mode",
     "voxel_mm",
     "n",
@@ -58,6 +58,7 @@ pub const SUMMARY_COLUMNS: [&str; 20] = [
     "angle_mean_deg",
     "angle_median_deg",
     "angle_p95_deg",
+    "angle_mean_fail180_deg",
     "euler_dev_mean_deg",
     "centre_mean_mm",
     "centre_median_mm",
@@ -196,13 +197,14 @@ pub fn results(scenes: &[Scene], plan: &Plan, runs: &[Run]) -> String {
     s
 }
 
-fn summary_fields(st: &Summary) -> [String; 18] {
+fn summary_fields(st: &Summary) -> [String; 19] {
     [
         st.n.to_string(),
         st.failures.to_string(),
         number(st.angle_mean_deg, 4),
         number(st.angle_median_deg, 4),
         number(st.angle_p95_deg, 4),
+        number(st.angle_mean_fail180_deg, 4),
         number(st.euler_mean_deg, 4),
         number(st.centre_mean_mm, 4),
         number(st.centre_median_mm, 4),

@@ -1,5 +1,6 @@
 //! One group's summary, and the failure convention (module docs of [`super`]): failures are
-//! left out of the means and ranked worst (`+inf`) in the angle median and p95.
+//! left out of the means and ranked worst (`+inf`) in the angle median and p95; one more mean
+//! counts them as 180 deg, the rule of issue #2's targets.
 
 use super::jobs::Run;
 
@@ -12,6 +13,9 @@ pub struct Summary {
     pub failures: usize,
     /// Mean angle error over the successes, deg.
     pub angle_mean_deg: f64,
+    /// Mean angle error over every run with each failure counted as 180 deg (issue #2's rule
+    /// for its targets), deg.
+    pub angle_mean_fail180_deg: f64,
     /// Median angle error, failures as `+inf`, deg.
     pub angle_median_deg: f64,
     /// 95th percentile of the angle error, failures as `+inf`, deg.
@@ -44,6 +48,9 @@ pub struct Summary {
     /// Median thread CPU time per frame, ms.
     pub cpu_median_ms: f64,
 }
+
+/// The angle error a failure counts as in [`Summary::angle_mean_fail180_deg`], deg.
+pub const FAILURE_DEG: f64 = 180.0;
 
 /// Quantile `q` (0..=1) of ascending `sorted` by linear interpolation between order
 /// statistics (`numpy.quantile`'s default); `+inf` entries (failures) sort last and make any
@@ -116,6 +123,11 @@ pub fn summarise<'a>(group: impl Iterator<Item = &'a Run>) -> Summary {
     }
     let ok = n - failures;
     let angle_mean_deg = mean(&angles);
+    let angle_mean_fail180_deg = if n == 0 {
+        f64::NAN
+    } else {
+        (angles.iter().sum::<f64>() + FAILURE_DEG * failures as f64) / n as f64
+    };
     let ranked = sorted(
         angles
             .into_iter()
@@ -129,6 +141,7 @@ pub fn summarise<'a>(group: impl Iterator<Item = &'a Run>) -> Summary {
         n,
         failures,
         angle_mean_deg,
+        angle_mean_fail180_deg,
         angle_median_deg: quantile(&ranked, 0.5),
         angle_p95_deg: quantile(&ranked, 0.95),
         euler_mean_deg: mean(&euler),
@@ -211,6 +224,7 @@ mod tests {
         let s = summarise(runs.iter());
         assert_eq!((s.n, s.failures), (4, 2));
         assert_eq!(s.angle_mean_deg, 2.0);
+        assert_eq!(s.angle_mean_fail180_deg, (1.0 + 3.0 + 360.0) / 4.0);
         assert_eq!(s.euler_mean_deg, 4.0);
         // Ranked: 1, 3, inf, inf: the median lies between 3 and a failure.
         assert_eq!(s.angle_median_deg, f64::INFINITY);
@@ -229,5 +243,6 @@ mod tests {
         let s = summarise(std::iter::empty());
         assert_eq!((s.n, s.failures), (0, 0));
         assert!(s.angle_mean_deg.is_nan() && s.angle_median_deg.is_nan());
+        assert!(s.angle_mean_fail180_deg.is_nan());
     }
 }

@@ -30,6 +30,8 @@ pub enum Col {
     Fail,
     /// Angle error mean / median / p95, deg.
     Angle,
+    /// Mean angle error with failures counted as 180 deg.
+    AngleFail180,
     /// Mean Euler deviation, deg.
     Euler,
     /// Median centre error, mm.
@@ -61,6 +63,7 @@ impl Col {
         match self {
             Col::Fail => "fail",
             Col::Angle => "angle° mean / med / p95",
+            Col::AngleFail180 => "mean° fail=180",
             Col::Euler => "Euler°",
             Col::Centre => "centre mm (med)",
             Col::StateOk => "state ok",
@@ -85,6 +88,7 @@ impl Col {
                 num(s.angle_median_deg, 2),
                 num(s.angle_p95_deg, 2)
             ),
+            Col::AngleFail180 => num(s.angle_mean_fail180_deg, 2),
             Col::Euler => num(s.euler_mean_deg, 2),
             Col::Centre => num(s.centre_median_mm, 2),
             Col::StateOk => percent(s.state_ok),
@@ -324,8 +328,21 @@ pub fn build(scenes: &[Scene], plan: &Plan, runs: &[Run]) -> Vec<Table> {
     } else {
         Col::Time
     };
-    let core = vec![Col::Fail, Col::Angle, Col::Euler, Col::Centre, time];
-    let mut trust = vec![Col::Fail, Col::Angle, Col::Euler, Col::Centre];
+    let core = vec![
+        Col::Fail,
+        Col::Angle,
+        Col::AngleFail180,
+        Col::Euler,
+        Col::Centre,
+        time,
+    ];
+    let mut trust = vec![
+        Col::Fail,
+        Col::Angle,
+        Col::AngleFail180,
+        Col::Euler,
+        Col::Centre,
+    ];
     if !plan.given_state {
         trust.push(Col::StateOk);
     }
@@ -493,8 +510,9 @@ pub fn markdown(dir: &Path, scenes: &[Scene], plan: &Plan, tables: &[Table]) -> 
           deviation (Eqs. 17-18), mean, deg. Centre: distance between the estimated and the true \
           centre, median, mm. RMSE / MAE / R²: the closed-mouth quadric's (Eqs. 12-15), mean.\n";
     s += "- A failure (a typed error, no estimate) is counted in `fail`, left out of every mean \
-          and of the centre median, and ranked worst in the angle median and p95 (shown as ∞ \
-          when it is reached) and in the CDF plot. Quantiles interpolate linearly.\n";
+          but `mean° fail=180` (which counts it as 180°, the rule of issue #2's targets) and of \
+          the centre median, and ranked worst in the angle median and p95 (shown as ∞ when it \
+          is reached) and in the CDF plot. Quantiles interpolate linearly.\n";
     s += "- Time per frame, ms, median unless marked, failures included. `CPU ms/frame`: the \
           thread's CPU time over the whole in-process run (the kernel plus the host's voxel \
           storage, which scans the mask: about 0.1-0.2 ms); it does not grow when other \
