@@ -235,6 +235,32 @@ fn synth_scenes(root: &Path) -> Vec<PathBuf> {
     dirs
 }
 
+/// Seed 4242's first half-open scene with a spoon: with the state given, its inner contour
+/// cannot be fitted and the estimate is the partial one (`host-bridge/tests/pipeline.rs`).
+fn partial_scene(root: &Path) -> PathBuf {
+    let out = root.join("partial");
+    let out_s = out.display().to_string();
+    let run = mouthpose(&[
+        "synth",
+        "--out",
+        &out_s,
+        "--count",
+        "1",
+        "--seed",
+        "4242",
+        "--perturb",
+        "spoon",
+    ]);
+    assert!(
+        run.status.success(),
+        "mouthpose synth failed: {}",
+        run.stderr
+    );
+    let dir = out.join("half_open_spoon_0000");
+    assert!(dir.is_dir(), "no {}", dir.display());
+    dir
+}
+
 /// The scene's cloud as the device receives it: 0.01 mm fixed point, non-finite points
 /// dropped (what `stream` sends).
 fn wire_cloud(scene: &Path, out: &Path) -> PathBuf {
@@ -419,6 +445,55 @@ fn firmware_under_qemu_answers_like_fit() {
             },
         );
     }
+
+    // A given half-open mouth whose inner contour cannot be fitted (the spoon of seed 4242's
+    // first half-open scene hides most of it): the partial estimate, the deepest opening path.
+    let partial = partial_scene(&scratch.0);
+    let partial_arg = partial.display().to_string();
+    let options = [
+        "--json",
+        "--capacity",
+        cells,
+        "--prefer",
+        "depth",
+        "--state",
+        "half-open",
+        &partial_arg,
+    ];
+    let mut args = vec![
+        "stream",
+        "--port",
+        &qemu.pty,
+        "--timeout-ms",
+        STREAM_TIMEOUT_MS,
+    ];
+    args.extend(options);
+    let run = mouthpose(&args);
+    assert!(
+        run.status.code() == Some(0),
+        "stream (partial opening) failed ({}): {}\nfirmware log:\n{}",
+        run.status,
+        run.stderr,
+        qemu.log_text()
+    );
+    let got = json_lines(&run, "stream");
+    let mut fit_args = vec!["fit"];
+    fit_args.extend(options);
+    let want = json_lines(&mouthpose(&fit_args), "fit (partial opening)");
+    assert_eq!((got.len(), want.len()), (1, 1));
+    let label = format!("depth [\"--state\", \"half-open\"] {}", want[0]["input"]);
+    assert_same(&label, &got[0], &want[0]);
+    let flags = got[0]["quality"]["flags"].to_string();
+    assert!(
+        flags.contains("partial_contour"),
+        "{label}: not the partial estimate: {}",
+        got[0]
+    );
+    eprintln!(
+        "qemu_e2e: ok  {label}: state {} normal {} (partial estimate, flags {flags})",
+        got[0]["state"], got[0]["normal"]
+    );
+    record(&got, "depth, partial opening");
 
     // Clouds (`--prefer cloud` picks each scene's cloud.ply).
     let mut args = vec![

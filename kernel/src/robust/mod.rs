@@ -664,18 +664,35 @@ const OPENING_MAX_SEMI_MM: f32 = 35.0;
 /// outline, gives the centre across the face and the facing (blended with the traced arc's
 /// plane as in [`open_estimate`] when the two agree); the arc's plane gives the depth; the
 /// conic's semi-axes are the arc's extent along the border's axes. Always low quality and
-/// `partial_contour`. Never inlined (its contour must not sit under [`opening`]'s frame).
+/// `partial_contour`. Never inlined, and the outer border is traced before the frame that
+/// traces the arc ([`partial_estimate`]) starts: the two contours are never on the stack at
+/// once (together they took the firmware's stack 1.9 KiB past its other paths).
 #[inline(never)]
 fn partial_opening(
     cells: &[Voxel],
     a: &Analysis,
     state: MouthState,
-    mut flags: u16,
+    flags: u16,
     counts: PointCounts,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let no_contour = Error::Degenerate(Degeneracy::NoContour);
     let outer = outer_border(cells, a, None).ok_or(no_contour)?;
+    partial_estimate(cells, a, state, &outer, flags, counts, contour_sink)
+}
+
+/// [`partial_opening`] once the outer border is known.
+#[inline(never)]
+fn partial_estimate(
+    cells: &[Voxel],
+    a: &Analysis,
+    state: MouthState,
+    outer: &OuterBorder,
+    mut flags: u16,
+    counts: PointCounts,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+) -> Result<Estimate, Error> {
+    let no_contour = Error::Degenerate(Degeneracy::NoContour);
     let outer_normal = outer.normal.ok_or(no_contour)?;
     let c0 = if a.cavity_points >= 8 {
         a.cavity_centroid
