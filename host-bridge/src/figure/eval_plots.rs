@@ -27,7 +27,7 @@ pub struct Series {
 /// Size of both plots, px.
 pub const SIZE_PX: (u32, u32) = (1150, 640);
 /// Width of the legend column right of the plot, px.
-pub const LEGEND_PX: u32 = 330;
+pub const LEGEND_PX: u32 = 390;
 /// Series up to which each CDF line is labelled where it stops.
 const MAX_END_LABELS: usize = 3;
 /// Width of a tilt bin for the median line, deg.
