@@ -215,7 +215,8 @@ fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
         assert!(matches!(e.model, mouthpose_kernel::Model::Ellipse(_)));
         assert!(e.quality.is_low(), "{seed}/{index}: {:?}", e.quality);
         assert!(
-            e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR),
+            e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR)
+                && e.quality.flags.has(QualityFlags::NO_CURVE_FIT),
             "{seed}/{index}: {:?}",
             e.quality
         );
@@ -235,7 +236,7 @@ fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
 /// residual of 1 mm bins read it shallow (0.8 mm in front); the lowest voxel per column is
 /// taken. Signed depth error along the true normal (positive: in front), median over 12 clean
 /// scenes per state, and its bound: measured when this was written, closed 1.02 -> 0.73 mm,
-/// half-open 1.18 -> -0.29 mm (0.29 mm behind).
+/// half-open 1.18 -> -0.29 mm (0.29 mm behind), open 0.2 mm either way.
 #[test]
 fn the_centre_lies_at_the_contours_mean_depth_or_the_grooves_bottom() {
     for (state, max_mm) in [

@@ -485,7 +485,7 @@ fn firmware_under_qemu_answers_like_fit() {
     assert_same(&label, &got[0], &want[0]);
     let flags = got[0]["quality"]["flags"].to_string();
     assert!(
-        flags.contains("partial_contour"),
+        flags.contains("no_curve_fit"),
         "{label}: not the partial estimate: {}",
         got[0]
     );

@@ -120,6 +120,12 @@ impl QualityFlags {
     /// The fitted surface is concave towards the camera in every direction (a bowl): the mask
     /// holds the oral cavity, not the lips.
     pub const CONCAVE: u16 = 1 << 9;
+    /// A given opening's ellipse or circle could not be fitted (too short an arc of the inner
+    /// contour: a spoon or an eroded mask hides most of it). The facing and the centre across
+    /// the face come from the outer lip border, the depth from the traced arc; the conic's
+    /// semi-axes are the arc's extent, and the fit figures the arc plane's depth residuals.
+    /// Always low quality.
+    pub const NO_CURVE_FIT: u16 = 1 << 10;
 
     /// Is `flag` set?
     pub const fn has(self, flag: u16) -> bool {
@@ -127,7 +133,7 @@ impl QualityFlags {
     }
     /// Names of the set flags, for printing.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        const NAMES: [(u16, &str); 10] = [
+        const NAMES: [(u16, &str); 11] = [
             (QualityFlags::PARTIAL_CONTOUR, "partial_contour"),
             (QualityFlags::OCCLUDER, "occluder"),
             (QualityFlags::ONE_SIDED, "one_sided"),
@@ -138,6 +144,7 @@ impl QualityFlags {
             (QualityFlags::INCONSISTENT, "inconsistent"),
             (QualityFlags::OBLIQUE, "oblique"),
             (QualityFlags::CONCAVE, "concave"),
+            (QualityFlags::NO_CURVE_FIT, "no_curve_fit"),
         ];
         NAMES
             .into_iter()
@@ -167,8 +174,9 @@ impl Quality {
     /// the synthetic scenes' estimates that were not far off stayed under 60°).
     pub const OBLIQUE_MIN_RAD: f32 = 1.2217;
     /// Score factor of a flag that alone makes an estimate low ([`QualityFlags::OBLIQUE`],
-    /// [`QualityFlags::CONCAVE`], the paper mode's [`QualityFlags::FEW_POINTS`], and a closed
-    /// mouth's [`QualityFlags::PARTIAL_CONTOUR`] when no outer lip border could be fitted).
+    /// [`QualityFlags::CONCAVE`], [`QualityFlags::NO_CURVE_FIT`], the paper mode's
+    /// [`QualityFlags::FEW_POINTS`], and a closed mouth's [`QualityFlags::PARTIAL_CONTOUR`]
+    /// when no outer lip border could be fitted).
     pub const DISTRUST_FACTOR: f32 = 0.45;
     /// A fitted surface whose principal curvatures both exceed this towards the camera is
     /// [`QualityFlags::CONCAVE`], 1/mm (a bowl of radius under 100 mm; lips bulge towards the

@@ -6,7 +6,8 @@
 //! the lip line is the v cell of lowest mean residual, if it dips at least [`MIN_DIP_MM`] below
 //! the cells [`DIP_SPAN`] mm either side. The columns are binned in [`U_STRIPS`] strips, one pass
 //! over the cells each; one more pass finds the groove's depth at the centre. Memory:
-//! `U_BINS / U_STRIPS * V_BINS * 6` bytes (2.8 KiB) of stack.
+//! `U_BINS / U_STRIPS * V_BINS * 6` bytes (2.8 KiB) of stack for the grid, `U_BINS * 12`
+//! (480 B) for the groove samples and `U_BINS * 8` (320 B) for the groove pass.
 
 use crate::fit::quadric::QuadricSurface;
 use crate::geom::Frame;
@@ -149,7 +150,9 @@ pub(crate) fn lip_line(
     // averages both flanks, so a bin's mean reads 0.3-0.5 mm shallow, and the line through the
     // bins' centres is quantised to them (30 clean closed dev-5 mouths: the centre's median
     // error 1.28 mm with bin means, 0.84 mm of it along the normal; 0.92 and 0.53 mm with the
-    // column minima). The bins' means serve when no voxel is that close.
+    // column minima; without down-sampling, where a column holds many noisy points and the
+    // minimum could read deep, 1.29 -> 0.86 mm, at 2 mm voxels 1.49 -> 1.42 mm). The bins'
+    // means serve when no voxel is that close.
     let half = 0.25 * (u_hi - u_lo);
     let mut column_min = [f32::INFINITY; U_BINS];
     let mut column_offset = [0.0f32; U_BINS];

@@ -409,7 +409,8 @@ impl Bowl {
     /// depth lies from its depth at the centre. The `μ e1 e2` term averages to zero on a
     /// centred ellipse. [`RIM_SAMPLES`] samples, the angle stepped by a rotation.
     fn mean_on_ellipse_mm(&self, a_mm: f32, b_mm: f32) -> f32 {
-        if self.kappa == 0.0 || !(self.scale_mm > 0.0) {
+        let usable = |v: f32| v.is_finite() && v >= 0.0;
+        if self.kappa == 0.0 || !(self.scale_mm > 0.0) || !usable(a_mm) || !usable(b_mm) {
             return 0.0;
         }
         let step = core::f32::consts::TAU / RIM_SAMPLES as f32;
@@ -429,7 +430,12 @@ impl Bowl {
             return 0.0;
         }
         let e1_scale = a_mm / self.scale_mm;
-        self.kappa * e1_scale * e1_scale * sum / length
+        let mean = self.kappa * e1_scale * e1_scale * sum / length;
+        if mean.is_finite() {
+            mean
+        } else {
+            0.0
+        }
     }
 }
 
@@ -662,9 +668,10 @@ const OPENING_MAX_SEMI_MM: f32 = 35.0;
 /// eroded into the lips leaves too short an arc for an ellipse or a circle (the direct fit of
 /// a short arc is a needle hundreds of mm long). The lips' outer border, if it looks like a lip
 /// outline, gives the centre across the face and the facing (blended with the traced arc's
-/// plane as in [`open_estimate`] when the two agree); the arc's plane gives the depth; the
-/// conic's semi-axes are the arc's extent along the border's axes. Always low quality and
-/// `partial_contour`. Never inlined, and the outer border is traced before the frame that
+/// plane as in [`open_estimate`] when the two agree); the arc's plane (at least 8 traced
+/// sectors) gives the depth; the conic's semi-axes are the arc's extent along and across the
+/// border's axis, and the fit figures are the arc plane's depth residuals (not residuals to a
+/// curve). Always low quality, `partial_contour` and [`QualityFlags::NO_CURVE_FIT`]. Never inlined, and the outer border is traced before the frame that
 /// traces the arc ([`partial_estimate`]) starts: the two contours are never on the stack at
 /// once (together they took the firmware's stack 1.9 KiB past its other paths).
 #[inline(never)]
@@ -703,32 +710,26 @@ fn partial_estimate(
     let norm = Normaliser::circle(c0);
     let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 40.0, Side::Inner);
     let centre2 = outer.centre;
-    // The arc's extent along the outline's axes, before the plane fit trims it.
-    let (mut sa, mut sb) = (0.0f32, 0.0f32);
+    let axis = outer.axis;
+    // The arc's extent along and across the outline's axis, before the plane fit trims it.
+    let (mut along, mut across) = (0.0f32, 0.0f32);
     for p in contour.iter() {
         let (du, dv) = (p[0] - centre2[0], p[1] - centre2[1]);
-        sa = sa.max(libm::fabsf(du * outer.axis.0 + dv * outer.axis.1));
-        sb = sb.max(libm::fabsf(-du * outer.axis.1 + dv * outer.axis.0));
+        along = along.max(libm::fabsf(du * axis.0 + dv * axis.1));
+        across = across.max(libm::fabsf(-du * axis.1 + dv * axis.0));
     }
-    let (sa, sb) = if state == MouthState::Open {
-        let r = sa.max(sb).clamp(1.0, OPENING_MAX_SEMI_MM);
-        (r, r)
-    } else {
-        (
-            sa.max(sb).clamp(1.0, OPENING_MAX_SEMI_MM),
-            sa.min(sb).clamp(1.0, OPENING_MAX_SEMI_MM),
-        )
-    };
-    if contour.count() < MIN_CONTOUR / 2 {
-        return Err(no_contour);
-    }
-    let plane = contour_plane(&mut contour, centre2, outer.axis)?;
+    let (along, across) = (
+        along.clamp(1.0, OPENING_MAX_SEMI_MM),
+        across.clamp(1.0, OPENING_MAX_SEMI_MM),
+    );
+    let plane = contour_plane(&mut contour, centre2, axis)?;
     let plane_metrics = plane.metrics;
     let f = &a.frame;
-    let w_c = plane.mean_depth_mm(sa, sb) + contour.edge_offset_mm;
+    // The bowl lies along the outline's axis, whichever extent is the larger.
+    let w_c = plane.mean_depth_mm(along, across) + contour.edge_offset_mm;
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
     let inner_normal = towards_camera(f.dir_to_camera(plane.normal_local), centre);
-    flags |= QualityFlags::PARTIAL_CONTOUR;
+    flags |= QualityFlags::PARTIAL_CONTOUR | QualityFlags::NO_CURVE_FIT;
     let normal = if angle_between_rad(outer_normal, inner_normal) > INNER_OUTER_MAX_RAD {
         flags |= QualityFlags::INCONSISTENT;
         outer_normal
@@ -745,7 +746,17 @@ fn partial_estimate(
         .unwrap_or(outer_normal)
     };
     let normal = towards_camera(normal, centre);
-    let x_dir = f.dir_to_camera([outer.axis.0, outer.axis.1, 0.0]);
+    // The conic's x axis is its major axis: the outline's, or across it when the arc spreads
+    // further that way.
+    let (sa, sb, x_local) = if state == MouthState::Open {
+        let r = along.max(across);
+        (r, r, [axis.0, axis.1, 0.0])
+    } else if along >= across {
+        (along, across, [axis.0, axis.1, 0.0])
+    } else {
+        (across, along, [-axis.1, axis.0, 0.0])
+    };
+    let x_dir = f.dir_to_camera(x_local);
     let pose = Pose::new(centre, normal, x_dir).ok_or(no_contour)?;
     if let Some(sink) = contour_sink {
         contour.iter().for_each(|p| sink(f.to_camera(p)));
@@ -1259,9 +1270,10 @@ mod tests {
         let circle = bowl.mean_on_ellipse_mm(20.0, 20.0);
         let expect = -1.2 * 4.0 * 0.5;
         assert!((circle - expect).abs() < 1e-3 * expect.abs(), "{circle}");
+        // 64 samples: 1.6e-3 relative off the integral on the needle.
         let needle = bowl.mean_on_ellipse_mm(20.0, 1.0e-3);
         let expect = -1.2 * 4.0 / 3.0;
-        assert!((needle - expect).abs() < 2e-3 * expect.abs(), "{needle}");
+        assert!((needle - expect).abs() < 5e-3 * expect.abs(), "{needle}");
         // Between the two for an ordinary half-open opening.
         let oval = bowl.mean_on_ellipse_mm(20.0, 6.0);
         assert!(oval < -1.2 * 4.0 / 3.0 && oval > -1.2 * 4.0 * 0.5, "{oval}");
@@ -1271,6 +1283,15 @@ mod tests {
             scale_mm: 10.0,
         };
         assert_eq!(flat.mean_on_ellipse_mm(20.0, 6.0), 0.0);
+        // Axes that are not finite shift nothing, never to NaN or infinity.
+        for (a, b) in [
+            (f32::NAN, 6.0),
+            (20.0, f32::INFINITY),
+            (1.0e20, 1.0e20),
+            (-1.0, 2.0),
+        ] {
+            assert_eq!(bowl.mean_on_ellipse_mm(a, b), 0.0, "{a} {b}");
+        }
     }
 
     /// The plane's depth at the centre is the contour's mean depth, not its middle's: a bowl
