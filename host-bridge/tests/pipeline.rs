@@ -263,6 +263,29 @@ fn the_centre_lies_at_the_contours_mean_depth_or_the_grooves_bottom() {
     }
 }
 
+/// The lip ring is the frontmost large surface: when more points lie in front of RANSAC's best
+/// plane than behind it, that plane was the cavity's (its wall or floor), and a smaller
+/// surface in front that faces the camera more is the ring (`gate::ransac_plane`). Two
+/// open mouths behind a spoon whose cavity took the ring (development sets seed 31337
+/// `open_spoon_0003` and seed 2027 `open_spoon_0013`: 54 and 31 deg off before, 1.4 and 4.8 deg
+/// when this was written).
+#[test]
+fn a_cavity_plane_with_the_lips_in_front_is_not_the_lip_ring() {
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::Open),
+        ..Config::default()
+    };
+    for (seed, index) in [(31337, 3), (2027, 13)] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(SynthState::Open, Perturb::Spoon, 35.0, [200.0, 350.0]),
+            synth::scene_seed(seed, SynthState::Open, Perturb::Spoon, index),
+        );
+        let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
+        let angle = deg(e.pose.normal, f3(s.truth.normal));
+        assert!(angle <= 8.0, "{seed}/{index}: {angle:.1} deg off");
+    }
+}
+
 /// A mask eroded into the lips leaves no outer border on the skin (development set seed
 /// 2027, scene `closed_poor_seg_0004`): the closed mouth's facing then comes from the lip
 /// surface, 26 deg off here, and the estimate must say so (it claimed quality 0.96).
