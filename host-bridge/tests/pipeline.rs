@@ -193,22 +193,26 @@ fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
 /// comes from the lips' outer border and the traced arc, and says it is partial and low
 /// quality (development sets, `docs/DEVELOPING.md`: seed 4242 `half_open_spoon_0000` and seed
 /// 2027 `half_open_spoon_0004` 2.8 and 2.5 deg off when this was written; seed 2027
-/// `half_open_spoon_0002` and `_0016`, where the spoon took the lip surface, 53 deg off).
+/// `half_open_spoon_0002` and `_0016`, where the spoon took the lip surface, 53 deg off), and
+/// one whose mask was eroded into the lips, so that there is no lip outline either (seed 2027
+/// `half_open_poor_seg_0010`: the lip surface's normal, 12 deg off).
 #[test]
 fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
     let cfg = Config {
         state: StatePolicy::Given(MouthState::HalfOpen),
         ..Config::default()
     };
-    for (seed, index, max_deg) in [
-        (4242, 0, Some(6.0)),
-        (2027, 4, Some(6.0)),
-        (2027, 2, None),
-        (2027, 16, None),
+    for (perturb, seed, index, max_deg) in [
+        (Perturb::Spoon, 4242, 0, Some(6.0)),
+        (Perturb::Spoon, 2027, 4, Some(6.0)),
+        (Perturb::Spoon, 2027, 2, None),
+        (Perturb::Spoon, 2027, 16, None),
+        // An eroded mask: no lip outline either; the lip surface faces (12 deg off).
+        (Perturb::PoorSeg, 2027, 10, Some(20.0)),
     ] {
         let s = synth::generate(
-            &SceneSpec::for_cell(SynthState::HalfOpen, Perturb::Spoon, 35.0, [200.0, 350.0]),
-            synth::scene_seed(seed, SynthState::HalfOpen, Perturb::Spoon, index),
+            &SceneSpec::for_cell(SynthState::HalfOpen, perturb, 35.0, [200.0, 350.0]),
+            synth::scene_seed(seed, SynthState::HalfOpen, perturb, index),
         );
         let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
         assert_eq!(e.state, MouthState::HalfOpen);

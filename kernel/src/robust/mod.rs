@@ -473,12 +473,7 @@ fn trace_and_fit(
     a: &Analysis,
     circle_model: Option<bool>,
 ) -> Result<ContourResult, Error> {
-    let c0 = if a.cavity_points >= 8 {
-        a.cavity_centroid
-    } else {
-        a.surface_centroid
-    };
-    trace_ring(cells, a, Side::Inner, c0, circle_model)
+    trace_ring(cells, a, Side::Inner, opening_seed(a), circle_model)
 }
 
 /// Traces a lip boundary twice (around `c0`, then in the first fit's own coordinates) and
@@ -668,7 +663,8 @@ const OPENING_MAX_SEMI_MM: f32 = 35.0;
 /// eroded into the lips leaves too short an arc for an ellipse or a circle (the direct fit of
 /// a short arc is a needle hundreds of mm long). The lips' outer border, if it looks like a lip
 /// outline, gives the centre across the face and the facing (blended with the traced arc's
-/// plane as in [`open_estimate`] when the two agree); the arc's plane (at least 8 traced
+/// plane as in [`open_estimate`] when the two agree; without an outline, the lip surface's
+/// normal at the opening's seed, [`opening_seed`]); the arc's plane (at least 8 traced
 /// sectors) gives the depth; the conic's semi-axes are the arc's extent along and across the
 /// border's axis, and the fit figures are the arc plane's depth residuals (not residuals to a
 /// curve). Always low quality, `partial_contour` and [`QualityFlags::NO_CURVE_FIT`]. Never inlined, and the outer border is traced before the frame that
@@ -683,9 +679,34 @@ fn partial_opening(
     counts: PointCounts,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
-    let no_contour = Error::Degenerate(Degeneracy::NoContour);
-    let outer = outer_border(cells, a, None).ok_or(no_contour)?;
+    let outer = match outer_border(cells, a, None) {
+        Some(o) => o,
+        // No lip outline either (a mask eroded into the lips): the lip surface's normal around
+        // the opening, which the lips' asymmetry turns 10-20° off the face's (as a closed
+        // mouth without a border, `closed_estimate`). Development sets: 4 such failures ->
+        // 4.5, 12, 30 and 44 deg off, all low quality.
+        None => {
+            let c0 = opening_seed(a);
+            OuterBorder {
+                normal: a.surface.normal_at(c0[0], c0[1]),
+                centre: c0,
+                axis: (1.0, 0.0),
+                coverage: 0.0,
+                offset_mm: 0.0,
+            }
+        }
+    };
     partial_estimate(cells, a, state, &outer, flags, counts, contour_sink)
+}
+
+/// Where the opening is looked for first (lip frame, mm): the cavity points' centroid, or the
+/// lip points' when there is hardly any cavity.
+fn opening_seed(a: &Analysis) -> [f32; 2] {
+    if a.cavity_points >= 8 {
+        a.cavity_centroid
+    } else {
+        a.surface_centroid
+    }
 }
 
 /// [`partial_opening`] once the outer border is known.
@@ -701,13 +722,8 @@ fn partial_estimate(
 ) -> Result<Estimate, Error> {
     let no_contour = Error::Degenerate(Degeneracy::NoContour);
     let outer_normal = outer.normal.ok_or(no_contour)?;
-    let c0 = if a.cavity_points >= 8 {
-        a.cavity_centroid
-    } else {
-        a.surface_centroid
-    };
     let gate = |p: [f32; 3]| a.gate.contains(p);
-    let norm = Normaliser::circle(c0);
+    let norm = Normaliser::circle(opening_seed(a));
     let mut contour = contour::trace(cells, gate, &a.frame, &a.surface, &norm, 40.0, Side::Inner);
     let centre2 = outer.centre;
     let axis = outer.axis;
