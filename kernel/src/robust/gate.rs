@@ -236,7 +236,7 @@ const FRONT_SURFACE_SHARE: f32 = 0.3;
 /// missed): a surface in front holding this fraction of its inliers is taken if it faces the
 /// camera more (see [`BURIED_MIN_FACING_GAIN`]). Seen in a mask eroded into the lips, where the
 /// upper lip's inner wall is the largest plane, and in a wide-open mouth whose cavity fills the
-/// opening at 350 mm (41-77 deg off).
+/// opening at 350 mm (RANSAC's plane 41-77 deg from the true mouth plane).
 const BURIED_FRONT_SURFACE_SHARE: f32 = 0.1;
 /// ... by at least this much in the cosine of its normal to the line of sight: lips face the
 /// camera, the cavity's walls and floor face across it (and a spoon the split missed may face
@@ -251,7 +251,10 @@ const BURIED_MIN_FACING_GAIN: f32 = 0.1;
 /// in front of it: the lip ring is the frontmost large surface. A wide-open mouth shows a
 /// cavity floor that can hold more points than the lips (the plane with most inliers is then
 /// the cavity's); when the points in front of the best plane hold a surface of at least
-/// [`FRONT_SURFACE_SHARE`] of its inliers, that surface is taken. Bounded: two RANSAC runs.
+/// [`FRONT_SURFACE_SHARE`] of its inliers, that surface is taken; when more points lie in front
+/// of the best plane than behind it, one of [`BURIED_FRONT_SURFACE_SHARE`] (and at least
+/// [`MIN_RANSAC_POINTS`]) that faces the camera more. Bounded: two RANSAC runs and one pass
+/// counting the points either side.
 pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit, Error> {
     let best = ransac_plane_among(cells, gate, |_| true, MIN_RANSAC_POINTS)?;
     let plane = best.plane;
@@ -270,9 +273,9 @@ pub(crate) fn ransac_plane(cells: &[Voxel], gate: &DepthGate) -> Result<PlaneFit
     let buried = front > behind;
     let share_of = |fraction: f32| libm::ceilf(fraction * best.count as f32) as u32;
     let share = share_of(FRONT_SURFACE_SHARE);
-    // Fewer points in front than the share cannot hold a surface of that share: no search.
+    // Fewer points in front than the share needed cannot hold such a surface: no search.
     let needed = if buried {
-        share_of(BURIED_FRONT_SURFACE_SHARE)
+        share_of(BURIED_FRONT_SURFACE_SHARE).max(MIN_RANSAC_POINTS)
     } else {
         share
     };

@@ -590,8 +590,8 @@ fn opening(
     let (state, source, mut r) = match policy {
         StatePolicy::Given(s) => match trace_and_fit(cells, a, Some(s == MouthState::Open)) {
             Ok(r) => (s, StateSource::Given, r),
-            // Most of the opening hidden (a spoon, a mask eroded into the lips): the lips'
-            // outer border still faces where the face faces.
+            // Most of the opening hidden (a spoon, a mask eroded into the lips): the partial
+            // estimate faces by the lips' outer border, or by the lip surface.
             Err(
                 e @ (Error::Degenerate(_) | Error::TooFewPoints { .. } | Error::NotConverged(_)),
             ) => {
@@ -664,7 +664,8 @@ const OPENING_MAX_SEMI_MM: f32 = 35.0;
 /// a short arc is a needle hundreds of mm long). The lips' outer border, if it looks like a lip
 /// outline, gives the centre across the face and the facing (blended with the traced arc's
 /// plane as in [`open_estimate`] when the two agree; without an outline, the lip surface's
-/// normal at the opening's seed, [`opening_seed`]); the arc's plane (at least 8 traced
+/// normal at the opening's seed, [`opening_seed`], which is then also the centre across the
+/// face); the arc's plane (at least 8 traced
 /// sectors) gives the depth; the conic's semi-axes are the arc's extent along and across the
 /// border's axis, and the fit figures are the arc plane's depth residuals (not residuals to a
 /// curve). Always low quality, `partial_contour` and [`QualityFlags::NO_CURVE_FIT`]. Never inlined, and the outer border is traced before the frame that
@@ -682,9 +683,9 @@ fn partial_opening(
     let outer = match outer_border(cells, a, None) {
         Some(o) => o,
         // No lip outline either (a mask eroded into the lips): the lip surface's normal around
-        // the opening, which the lips' asymmetry turns 10-20° off the face's (as a closed
-        // mouth without a border, `closed_estimate`). Development sets: 4 such failures ->
-        // 4.5, 12, 30 and 44 deg off, all low quality.
+        // the opening, which the lips' asymmetry alone turns 10-20° off the face's (as a
+        // closed mouth without a border, `closed_estimate`). Development and held-out sets: 4
+        // such failures -> 4.5, 12, 30 and 44 deg off, all low quality.
         None => {
             let c0 = opening_seed(a);
             OuterBorder {
