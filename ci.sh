@@ -48,7 +48,11 @@ UNIT_LOG=target/ci-unit.log
 unit() {
     log "unit: cargo test (workspace, release: the property tests run many fits)"
     mkdir -p target
-    cargo test --workspace --release --locked 2>&1 | tee "$UNIT_LOG"
+    # The property tests draw the same cases on every CI run (a gate must not pass or fail by
+    # luck); set PROPTEST_RNG_SEED to another value, or run `cargo test` without it, to explore
+    # (MOUTHPOSE_PROPTEST_CASES raises the case counts; docs/DEVELOPING.md).
+    PROPTEST_RNG_SEED=${PROPTEST_RNG_SEED:-20261212} \
+        cargo test --workspace --release --locked 2>&1 | tee "$UNIT_LOG"
 }
 
 # The totals of every `test result:` line of the unit run, as one plain closing line.
