@@ -82,8 +82,12 @@ fuzz_target!(|input: QuadricInput| {
                 .map(|p| f64::from(s.residual_mm(*p)).powi(2))
                 .sum();
             let rmse = (ss / n as f64).sqrt();
-            // A running f32 sum of n positive terms errs by <= n eps / 2, relative.
-            let tol = rmse * (n as f64 * f64::from(f32::EPSILON) + 1e-6) + 1e-30;
+            // A running f32 sum of n positive terms errs by <= n eps / 2, relative; residuals
+            // below sqrt(f32::MIN_POSITIVE) = 1.1e-19 mm square to subnormals, so an RMSE that
+            // small is only good to about that (`regression_subnormal_rmse`: 3.7e-23 against
+            // 4.2e-23 mm).
+            let tol = rmse * (n as f64 * f64::from(f32::EPSILON) + 1e-6)
+                + f64::from(f32::MIN_POSITIVE).sqrt();
             assert!(
                 (f64::from(m.rmse_mm) - rmse).abs() <= tol,
                 "RMSE {} is not the RMS residual {rmse}: {s:?}",
