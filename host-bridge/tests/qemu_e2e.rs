@@ -199,9 +199,10 @@ impl Drop for Scratch {
     }
 }
 
-/// `mouthpose synth --count 1`: one scene of each state, clean and with a spoon.
-fn synth_scenes(root: &Path) -> Vec<PathBuf> {
-    let out = root.join("scenes");
+/// `mouthpose synth --count 1 --seed SEED --perturb PERTURB` into `root/NAME`; returns that
+/// directory.
+fn synth_one_per_cell(root: &Path, name: &str, seed: &str, perturb: &str) -> PathBuf {
+    let out = root.join(name);
     let out_s = out.display().to_string();
     let run = mouthpose(&[
         "synth",
@@ -210,15 +211,21 @@ fn synth_scenes(root: &Path) -> Vec<PathBuf> {
         "--count",
         "1",
         "--seed",
-        "7",
+        seed,
         "--perturb",
-        "none,spoon",
+        perturb,
     ]);
     assert!(
         run.status.success(),
         "mouthpose synth failed: {}",
         run.stderr
     );
+    out
+}
+
+/// `mouthpose synth --count 1`: one scene of each state, clean and with a spoon.
+fn synth_scenes(root: &Path) -> Vec<PathBuf> {
+    let out = synth_one_per_cell(root, "scenes", "7", "none,spoon");
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(&out)
         .expect("synth wrote its directory")
         .map(|e| e.expect("dir entry").path())
@@ -238,25 +245,7 @@ fn synth_scenes(root: &Path) -> Vec<PathBuf> {
 /// Seed 4242's first half-open scene with a spoon: with the state given, its inner contour
 /// cannot be fitted and the estimate is the partial one (`host-bridge/tests/pipeline.rs`).
 fn partial_scene(root: &Path) -> PathBuf {
-    let out = root.join("partial");
-    let out_s = out.display().to_string();
-    let run = mouthpose(&[
-        "synth",
-        "--out",
-        &out_s,
-        "--count",
-        "1",
-        "--seed",
-        "4242",
-        "--perturb",
-        "spoon",
-    ]);
-    assert!(
-        run.status.success(),
-        "mouthpose synth failed: {}",
-        run.stderr
-    );
-    let dir = out.join("half_open_spoon_0000");
+    let dir = synth_one_per_cell(root, "partial", "4242", "spoon").join("half_open_spoon_0000");
     assert!(dir.is_dir(), "no {}", dir.display());
     dir
 }
