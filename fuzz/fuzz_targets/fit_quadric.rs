@@ -73,7 +73,9 @@ fuzz_target!(|input: QuadricInput| {
                 "an Ok fit with non-finite metrics: {m:?} {s:?}"
             );
             assert!(
-                m.mae_mm >= 0.0 && m.mae_mm <= m.rmse_mm * (1.0 + 1e-4) + 1e-30,
+                // Squares below f32::MIN_POSITIVE are subnormal: an RMSE under its square
+                // root (1.1e-19 mm) can read below the MAE (`regression_subnormal_mae`).
+                m.mae_mm >= 0.0 && m.mae_mm <= m.rmse_mm * (1.0 + 1e-4) + f32::MIN_POSITIVE.sqrt(),
                 "MAE > RMSE: {m:?}"
             );
             assert!(m.r2 <= 1.0 + 1e-6, "R² > 1: {m:?}");
