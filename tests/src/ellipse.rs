@@ -341,6 +341,53 @@ pub fn cost_gradient(points: &[[f64; 2]], e: &Ellipse) -> DVector<f64> {
     j.transpose() * r
 }
 
+/// The largest relative cost decrease one damped Gauss-Newton step from `e` achieves:
+/// `max over λ of (cost(e) - cost(e + δ_λ)) / cost(e)`, `δ_λ = -(JᵀJ + λ diag JᵀJ)⁻¹ Jᵀr`, over
+/// a ladder of dampings from 1e-9 to 1e3 (parameters `(xc, yc, a, b, angle)`; steps leaving the
+/// domain count as no gain). Zero when no step helps: `e` is stationary to first order. Tells
+/// where a solver stopped with descent still available, even where the cost has no minimum at
+/// a finite ellipse (a short, flat arc whose best fit grows without bound along a valley).
+pub fn best_step_gain(points: &[[f64; 2]], e: &Ellipse) -> f64 {
+    let cost = geometric_cost(points, e);
+    if cost <= 0.0 {
+        return 0.0;
+    }
+    let h = normal_matrix(points, e);
+    let g = cost_gradient(points, e);
+    let x = [
+        e.centre_mm[0],
+        e.centre_mm[1],
+        e.semi_major_mm,
+        e.semi_minor_mm,
+        e.angle_rad,
+    ];
+    let max_diag = h.diagonal().amax().max(1e-300);
+    let mut best = 0.0f64;
+    for k in -9..=3 {
+        let lambda = 10f64.powi(k);
+        let mut a = h.clone();
+        for i in 0..5 {
+            a[(i, i)] += lambda * h[(i, i)].max(1e-12 * max_diag);
+        }
+        let Some(step) = a.cholesky().map(|c| -c.solve(&g)) else {
+            continue;
+        };
+        let (sa, sb) = (x[2] + step[2], x[3] + step[3]);
+        if !(sa > 0.0 && sb > 0.0) {
+            continue;
+        }
+        let trial = Ellipse {
+            centre_mm: [x[0] + step[0], x[1] + step[1]],
+            semi_major_mm: sa,
+            semi_minor_mm: sb,
+            angle_rad: x[4] + step[4],
+        }
+        .canonical();
+        best = best.max((cost - geometric_cost(points, &trial)) / cost);
+    }
+    best
+}
+
 /// Geometric ellipse fit (at least 5 points, not collinear or coincident).
 pub fn fit_geometric(points: &[[f64; 2]]) -> Result<Ellipse, RefError> {
     let c = circle::check_spread(points, 5)?;

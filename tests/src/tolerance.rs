@@ -135,6 +135,15 @@ pub const METRIC_SUM_REL: f64 = 1e-4;
 /// above the `f64` local minimum (`tests/tests/fit_ellipse.proptest-regressions`, re-run first).
 pub const FIT2D_COST_REL: f64 = 1e-4;
 
+/// Largest relative cost decrease a damped `f64` Gauss-Newton step may still find from the
+/// kernel's refined ellipse (`mouthpose_tests::ellipse::best_step_gain`). The kernel stops
+/// when an accepted step its Gauss-Newton model predicted well gains under 1e-4 of the cost
+/// (`LM_REL_COST_TOL`, `LM_TRUSTED_GAIN_RATIO`); a step with another damping may gain somewhat
+/// more. Measured (sixth session, 20,000 random arcs, 9,924 of them with noise): at most
+/// 6.1e-5, median 8.5e-10; 5e-4 is the stopping rule times 5. Before the trusted-step rule the
+/// same run found a near circle left with 3.6e-2 to gain.
+pub const FIT2D_STEP_GAIN_REL: f64 = 5e-4;
+
 /// Per-point absolute slack on the geometric cost, as an RMS residual error, mm.
 ///
 /// A residual `|p - c| - r` evaluated in `f32` at coordinates up to ~200 mm errs by ~1e-5 mm;

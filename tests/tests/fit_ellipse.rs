@@ -16,6 +16,7 @@ use mouthpose_tests::gen::{
 use mouthpose_tests::tolerance::{
     self, ALGEBRAIC_EXACT_REL, CONIC_ROUND_TRIP_MM, CONIC_ROUND_TRIP_RAD, ELLIPSE_FOOT_REL,
     ELLIPSE_WELL_POSED_NOISE_REL, FIT2D_PARAM_FLOOR, FIT2D_RESIDUAL_MM, FIT2D_RMS_REL,
+    FIT2D_STEP_GAIN_REL,
 };
 use proptest::prelude::*;
 
@@ -127,24 +128,27 @@ proptest! {
         prop_assert!((f64::from(rms) - rms_ref).abs() <= rms_tol, "rms {} vs {}", rms, rms_ref);
     }
 
-    /// Everywhere (noise up to 0.5 mm on any shape), the refined ellipse is a local minimum
-    /// of the true geometric cost: an `f64` Levenberg-Marquardt started at it lowers the cost
-    /// by no more than the slack and moves the parameters no more than the tolerances.
+    /// Everywhere (noise up to 0.5 mm on any shape), the refined ellipse is stationary: no
+    /// damped `f64` Gauss-Newton step from it lowers the true geometric cost by more than
+    /// [`FIT2D_STEP_GAIN_REL`] (the kernel stops when its own trusted steps gain under 1e-4).
+    /// This found a near circle (13.2 x 11.9 mm, a 100° arc) left 3.7 % above its optimum by a
+    /// first step that moved the weakly held angle far for little gain. Not "a
+    /// local minimum within the slack": on a short flat arc the cost falls along a valley
+    /// towards an ever larger ellipse (a parabola in the limit, no minimum at a finite one; the
+    /// sixth session found such an arc where an `f64` LM from the kernel's ellipse ran to
+    /// semi-axes of 60 km), or to a minimum several times larger than the arc, and the kernel
+    /// stops on the valley's floor 0.1-2 % above its end. Well-posed arcs are held to the
+    /// global optimum by `refined_ellipse_matches_reference`.
     #[test]
-    fn refined_ellipse_is_a_local_minimum(a in arc()) {
+    fn refined_ellipse_is_stationary(a in arc()) {
         let pts = all_to_f64(&a.points);
         let (k, _) = kernel_fit(&a.points).unwrap();
         let ke = to_ref(k);
         let k_cost = refe::geometric_cost(&pts, &ke);
-        let down = refe::refine_from(&pts, &ke).unwrap();
-        let d_cost = refe::geometric_cost(&pts, &down);
-        let slack = tolerance::fit2d_cost_slack(pts.len(), d_cost, residual_slack(ke.semi_major_mm));
-        prop_assert!(k_cost <= d_cost + slack, "not a local minimum: cost {:e} -> {:e} downhill (slack {:e}); kernel {:?} -> {:?}", k_cost, d_cost, slack, ke, down);
-        let tol = tolerance::fit2d_param_tolerances(&refe::normal_matrix(&pts, &down), slack);
-        let d = differences(&ke, &down);
-        for i in 0..5 {
-            prop_assert!(d[i] <= tol[i], "param {}: |d| = {:e} > {:e}; kernel {:?} local min {:?}", i, d[i], tol[i], ke, down);
-        }
+        // An exact fit's residuals are f32 rounding: relative gains of them mean nothing.
+        let floor = pts.len() as f64 * residual_slack(ke.semi_major_mm).powi(2);
+        let gain = refe::best_step_gain(&pts, &ke);
+        prop_assert!(gain * k_cost <= FIT2D_STEP_GAIN_REL * k_cost + floor, "a step from the kernel's ellipse gains {:e} of the cost {:e}; kernel {:?}", gain, k_cost, ke);
     }
 
     /// The paper's conic fit, when it returns an ellipse, refines to the same optimum.

@@ -193,8 +193,8 @@ where
 /// one trial step and costs at most one pass over `points` (per point: one `hypot`, a 3x3
 /// normal-equation update, about 15 multiply-adds) plus a 3x3 Cholesky solve; four extra
 /// passes set up the centring frame (three) and evaluate `initial` (one). Stops after
-/// `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the step becomes
-/// negligible, after four failed trial steps in a row up to a damping of 1, or when the damping
+/// `max_iter` trial steps, when the cost decrease of a step its Gauss-Newton model predicted
+/// well (below 1e-4 of the cost) or the step becomes negligible, after four failed trial steps in a row up to a damping of 1, or when the damping
 /// exceeds its cap; the best circle so far is returned
 /// (never an error for hitting the cap). If no step improves on `initial` (including
 /// `max_iter == 0`), `initial` is returned bit for bit.
@@ -542,11 +542,18 @@ pub(crate) struct LmOutcome<const N: usize> {
 
 /// Initial damping `λ` (relative to the diagonal of `JᵀJ`).
 const LM_LAMBDA_START: f32 = 1.0e-3;
+/// An accepted step that lowers the cost by less than this fraction of the decrease its
+/// Gauss-Newton model predicted is not trusted: it cannot end the iteration, and the damping
+/// rises. Without this, the first step of a near circle's refinement (the angle, weakly held,
+/// moved 0.28 rad for a 7e-6 gain) ended it 3.7 % above the optimum (the sixth session's
+/// `refined_ellipse_is_stationary` finding).
+const LM_TRUSTED_GAIN_RATIO: f32 = 0.25;
 /// Smallest damping kept after successful steps.
 const LM_LAMBDA_MIN: f32 = 1.0e-9;
 /// Damping above which the search gives up (no descent direction left at f32 precision).
 const LM_LAMBDA_MAX: f32 = 1.0e8;
-/// Converged when an accepted step lowers the cost by less than this fraction. At 1e-4 the
+/// Converged when an accepted, trusted step (see [`LM_TRUSTED_GAIN_RATIO`]) lowers the cost by
+/// less than this fraction. At 1e-4 the
 /// parameters are within about 1 % of the residuals' RMS of the optimum (the cost is quadratic
 /// there): micrometres for lip contours, far below the depth noise; smaller fractions only
 /// chase f32 rounding.
@@ -568,7 +575,9 @@ const LM_DIAG_FLOOR: f32 = 1.0e-6;
 /// each solving `(JᵀJ + λ diag) δ = -Jᵀr` by Cholesky and costing one call of `eval` (one pass
 /// over the points). Only steps that lower the cost are accepted, so the result is the best
 /// seen. `eval` returns `None` for parameters outside the model's domain or non-finite sums;
-/// such a trial is rejected like an uphill one. Returns `None` only if `eval(start)` is `None`.
+/// such a trial is rejected like an uphill one. An accepted step that gains much less than its
+/// Gauss-Newton model predicted raises the damping instead of lowering it and cannot end the
+/// iteration ([`LM_TRUSTED_GAIN_RATIO`]). Returns `None` only if `eval(start)` is `None`.
 pub(crate) fn levenberg_marquardt<const N: usize, F>(
     start: SVector<f32, N>,
     max_iter: u32,
@@ -603,13 +612,25 @@ where
         });
         match accepted {
             Some((x, s, ne)) => {
-                let rel_drop = (cur.cost - ne.cost) / cur.cost;
+                let drop = cur.cost - ne.cost;
+                let rel_drop = drop / cur.cost;
+                // The decrease the Gauss-Newton model `|r + J s|²` promised for this step. A
+                // step that delivers much less was taken where the model is poor (a weakly
+                // held direction, such as a near circle's angle, moved far): small as its gain
+                // is, it says nothing about convergence, and the next step is damped more.
+                let predicted = -(2.0 * cur.jtr.dot(&s) + (cur.jtj * s).dot(&s));
+                let trusted = drop >= LM_TRUSTED_GAIN_RATIO * predicted;
                 params = x;
                 cur = ne;
                 improved = true;
                 rejects_in_a_row = 0;
-                lambda = (lambda * 0.1).max(LM_LAMBDA_MIN);
-                if rel_drop < LM_REL_COST_TOL || s.norm() < LM_STEP_TOL * (1.0 + params.norm()) {
+                lambda = if trusted {
+                    (lambda * 0.1).max(LM_LAMBDA_MIN)
+                } else {
+                    (lambda * 10.0).max(LM_LAMBDA_START)
+                };
+                let converged = trusted && rel_drop < LM_REL_COST_TOL;
+                if converged || s.norm() < LM_STEP_TOL * (1.0 + params.norm()) {
                     break;
                 }
             }

@@ -313,12 +313,16 @@ where
 /// each) plus a 5x5 normal-equation update (20 multiply-adds), then one 5x5 Cholesky solve.
 /// Four extra passes set up the centring frame (three) and evaluate `initial` (one).
 ///
-/// Stops after `max_iter` trial steps, when the cost decrease (below 1e-4 of the cost) or the
-/// step becomes negligible, after four failed trial steps in a row up to a damping of 1, or
-/// when the damping exceeds its cap, and returns the best ellipse so far with its RMS
-/// orthogonal residual in millimetres (hitting the cap is not an error). Only steps that lower
-/// the cost are taken; if none does (including `max_iter == 0`), `initial` is returned bit for
-/// bit. On a (near) circle the angle is unidentifiable and is held by the damping.
+/// Stops after `max_iter` trial steps, when the cost decrease of a step the Gauss-Newton model
+/// predicted well (below 1e-4 of the cost) or the step becomes negligible, after four failed
+/// trial steps in a row up to a damping of 1, or when the damping exceeds its cap, and returns
+/// the best ellipse so far with its RMS orthogonal residual in millimetres (hitting the cap is
+/// not an error). Only steps that lower the cost are taken; if none does (including
+/// `max_iter == 0`), `initial` is returned bit for bit. On a (near) circle the angle is
+/// unidentifiable and is held by the damping. Where the arc does not fix the ellipse's size (a
+/// short flat arc: the cost keeps falling along a valley towards ever larger ellipses), the
+/// result is a point on the valley's floor, not its far end; no damped step from it gains more
+/// than 1e-4 of the cost (`refined_ellipse_is_stationary` in `tests/`).
 ///
 /// # Errors
 /// [`Error::NonFiniteInput`] (points or `initial` not finite, or a semi-axis of `initial`
