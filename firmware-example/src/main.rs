@@ -158,7 +158,10 @@ fn main() -> ! {
 }
 
 /// The self-test on the borrowed grid, then the mode's own work. Returns (the self-test's
-/// verdict) only in `serve` mode; every other mode ends the program here.
+/// verdict) only in `serve` mode; every other mode ends the program here. Never inlined: its
+/// estimator (the skin ring's moments, 480 bytes, sit in it) must be off the stack before
+/// `serve` runs the service's own.
+#[inline(never)]
 fn boot_checks(voxels: &mut Grid, mode: Mode, counters: &measure::Counters) -> bool {
     let mut estimator: Est<'_> = Estimator::from_storage(voxels);
     let t0 = counters.systick.now();

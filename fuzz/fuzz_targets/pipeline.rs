@@ -1,10 +1,11 @@
 //! `pipeline`: arbitrary configurations, intrinsics and grid sizes, an optional mouth scene,
-//! then arbitrary points, depth runs and depth rows into the `Estimator`, then `finish`.
+//! then arbitrary points, depth runs, depth rows and skin-ring runs into the `Estimator`, then
+//! `finish`.
 //!
 //! Asserts:
 //! - `begin` fails exactly for the configurations `validate_config` rejects;
-//! - depth rows and runs are refused (typed `InvalidConfig`) exactly when the intrinsics are
-//!   invalid or the row or run does not fit the image;
+//! - depth rows, runs and skin-ring runs are refused (typed `InvalidConfig`) exactly when the
+//!   intrinsics are invalid or the row or run does not fit the image;
 //! - `finish` returns a finite estimate (every field finite and in range, the model matching
 //!   the state: a closed mouth a quadric, an opening a conic, the circle exactly for an open
 //!   mouth when the state is given or the mode is `paper`; a given state kept, point counts
@@ -79,6 +80,24 @@ fuzz_target!(|input: PipelineInput| {
                         assert_eq!(r, Ok(()));
                         pushed += u32::from(len);
                     }
+                }
+            }
+            Item::SkinRun {
+                row,
+                u_start,
+                len,
+                depth,
+                slope,
+            } => {
+                let d = depth_ramp(depth, slope, usize::from(len));
+                let r = est.push_skin_run(&k, row, u_start, &d);
+                let fits = row < k.height && usize::from(u_start) + d.len() <= usize::from(k.width);
+                match (k_ok, fits) {
+                    (Err(e), _) => assert_eq!(r, Err(Error::InvalidConfig(e))),
+                    (Ok(()), false) => {
+                        assert_eq!(r, Err(Error::InvalidConfig(ConfigError::RowShape)))
+                    }
+                    (Ok(()), true) => assert_eq!(r, Ok(())),
                 }
             }
             Item::Row {

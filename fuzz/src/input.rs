@@ -426,6 +426,19 @@ pub enum Item {
         /// Depth step per pixel, counts.
         slope: i8,
     },
+    /// `push_skin_run`: skin-ring pixels, as for `Run` (not counted as input).
+    SkinRun {
+        /// Image row.
+        row: u16,
+        /// First column.
+        u_start: u16,
+        /// Pixels.
+        len: u8,
+        /// First depth, counts.
+        depth: u16,
+        /// Depth step per pixel, counts.
+        slope: i8,
+    },
 }
 
 /// Depth counts `depth + slope i`, saturating at 0 and `u16::MAX`.

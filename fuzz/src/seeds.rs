@@ -198,7 +198,7 @@ impl Seed for Item {
     fn write(&self, w: &mut SeedWriter) {
         match *self {
             Item::Point(p) => {
-                w.variant(0, 3);
+                w.variant(0, 4);
                 p.write(w);
             }
             Item::Run {
@@ -208,7 +208,7 @@ impl Seed for Item {
                 depth,
                 slope,
             } => {
-                w.variant(1, 3)
+                w.variant(1, 4)
                     .u16(row)
                     .u16(u_start)
                     .u8(len)
@@ -222,10 +222,24 @@ impl Seed for Item {
                 depth,
                 slope,
             } => {
-                w.variant(2, 3)
+                w.variant(2, 4)
                     .u16(row)
                     .u16(mask_start)
                     .u16(mask_len)
+                    .u16(depth)
+                    .i8(slope);
+            }
+            Item::SkinRun {
+                row,
+                u_start,
+                len,
+                depth,
+                slope,
+            } => {
+                w.variant(3, 4)
+                    .u16(row)
+                    .u16(u_start)
+                    .u8(len)
                     .u16(depth)
                     .i8(slope);
             }
@@ -785,6 +799,24 @@ fn pipeline_seeds() -> Corpus {
         })
         .collect();
     structured(&mut c, "depth_rows_d405", with(&|p| p.items = rows.clone()));
+    // A mouth scene with a skin ring: a tilted patch of skin around it, every other row.
+    let ring: Vec<Item> = (0..30)
+        .map(|r| Item::SkinRun {
+            row: 190 + 2 * r,
+            u_start: 360,
+            len: 120,
+            depth: 3000 + r * 12,
+            slope: 1,
+        })
+        .collect();
+    structured(
+        &mut c,
+        "scene_with_skin_ring",
+        with(&|p| {
+            p.scene = Some(scene(0, 0));
+            p.items = ring.clone();
+        }),
+    );
     structured(
         &mut c,
         "depth_run_outside_image",
@@ -1017,6 +1049,15 @@ fn wire_seeds() -> Corpus {
         &mut c,
         "end_frame_message",
         message(&host_frame(&HostMsg::EndFrame { seq: 7, chunks: 3 })),
+    );
+    raw(
+        &mut c,
+        "skin_rows_chunk_message",
+        message(&host_frame(&HostMsg::SkinRowsChunk {
+            seq: 7,
+            chunk: 2,
+            rows: DepthRowData::from_bytes(&[0xF0, 0x01, 1, 0x80, 0x03, 3, 0xB9, 0x17, 3, 5]),
+        })),
     );
     raw(
         &mut c,

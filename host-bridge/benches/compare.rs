@@ -38,6 +38,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use mouthpose::input::{Input, InputSpec, Prefer};
 use mouthpose::run;
+use mouthpose::skin_ring::DEFAULT_RING;
 use mouthpose::synth::MouthState;
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::voxel::{Anchor, Voxel};
@@ -187,8 +188,9 @@ fn one_run(
                 );
                 est.push_depth_row(intrinsics, v as u16, d, m)?;
             }
+            run::feed_skin(est, input, DEFAULT_RING)?;
         }
-        _ => run::feed(est, input)?,
+        _ => run::feed(est, input, Some(DEFAULT_RING))?,
     }
     est.finish()
 }

@@ -16,6 +16,7 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use mouthpose::run;
+use mouthpose::skin_ring::DEFAULT_RING;
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::voxel::{Anchor, Voxel};
 use mouthpose_kernel::{Mode, StatePolicy};
@@ -45,7 +46,7 @@ fn end_to_end(c: &mut Criterion) {
                 // Every frame must give a posture, or the bench would time an error path.
                 for (s, (est, cfg)) in frames.iter().zip(work.iter_mut()) {
                     est.begin(cfg)
-                        .and_then(|_| run::feed(est, &s.input))
+                        .and_then(|_| run::feed(est, &s.input, Some(DEFAULT_RING)))
                         .and_then(|_| est.finish())
                         .unwrap_or_else(|e| panic!("{} {name} {v} mm: {e}", s.name));
                 }
@@ -56,7 +57,7 @@ fn end_to_end(c: &mut Criterion) {
                         for (s, (est, cfg)) in frames.iter().zip(work.iter_mut()) {
                             let r = est
                                 .begin(cfg)
-                                .and_then(|_| run::feed(est, &s.input))
+                                .and_then(|_| run::feed(est, &s.input, Some(DEFAULT_RING)))
                                 .and_then(|_| est.finish());
                             black_box(&r);
                         }

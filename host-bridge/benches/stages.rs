@@ -21,6 +21,7 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
 use mouthpose::run;
+use mouthpose::skin_ring::DEFAULT_RING;
 use mouthpose::synth::MouthState;
 use mouthpose_kernel::camera;
 use mouthpose_kernel::fit::{circle, ellipse, plane, quadric};
@@ -272,7 +273,7 @@ fn finish(c: &mut Criterion, scenes: &[BenchScene]) {
             };
             let mut filled = Estimator::from_storage(run::storage_for(&s.input, None));
             filled.begin(&cfg).expect("valid config");
-            run::feed(&mut filled, &s.input).expect("frame fits the grid");
+            run::feed(&mut filled, &s.input, Some(DEFAULT_RING)).expect("frame fits the grid");
             filled.clone().finish().expect("the scene has a posture");
             g.bench_with_input(BenchmarkId::new(name, s.points), &filled, |b, filled| {
                 b.iter_batched(

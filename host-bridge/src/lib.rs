@@ -20,5 +20,6 @@ pub mod io;
 pub mod link;
 pub mod report;
 pub mod run;
+pub mod skin_ring;
 pub mod synth;
 pub mod truth;

@@ -8,6 +8,7 @@ use mouthpose_kernel::{Error, Estimate};
 
 use crate::commands::options::MAX_CAPACITY_CELLS;
 use crate::input::Input;
+use crate::skin_ring::{ring_mask, RingSpec};
 
 /// Kernel time for one input, microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -44,8 +45,14 @@ pub fn min_bound(points: &[[f32; 3]]) -> [f32; 3] {
     }
 }
 
-/// Feeds `input` through `estimator` (which must have been `begin`-ed).
-pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), Error> {
+/// Feeds `input` through `estimator` (which must have been `begin`-ed): a cloud's points, or a
+/// depth frame's masked pixels and then, with `skin`, the skin ring around the mask
+/// ([`crate::skin_ring`]; a cloud has none).
+pub fn feed(
+    estimator: &mut Estimator<Vec<Voxel>>,
+    input: &Input,
+    skin: Option<RingSpec>,
+) -> Result<(), Error> {
     match input {
         Input::Cloud(points) => {
             for p in points {
@@ -74,9 +81,43 @@ pub fn feed(estimator: &mut Estimator<Vec<Voxel>>, input: &Input) -> Result<(), 
                 }
             });
             fed?;
+            if let Some(spec) = skin {
+                feed_skin(estimator, input, spec)?;
+            }
         }
     }
     Ok(())
+}
+
+/// Feeds a depth frame's skin ring `spec` ([`crate::skin_ring`]) through `estimator`, after
+/// its masked pixels; nothing for a cloud.
+pub fn feed_skin(
+    estimator: &mut Estimator<Vec<Voxel>>,
+    input: &Input,
+    spec: RingSpec,
+) -> Result<(), Error> {
+    let Input::Depth {
+        depth,
+        mask,
+        intrinsics,
+    } = input
+    else {
+        return Ok(());
+    };
+    let w = depth.width as usize;
+    let ring = ring_mask(depth, mask, intrinsics, spec);
+    let mut fed = Ok(());
+    masked_runs(&ring, w, |v, u0, u1| {
+        if fed.is_ok() {
+            fed = estimator.push_skin_run(
+                intrinsics,
+                v as u16,
+                u0 as u16,
+                &depth.data[v * w + u0..v * w + u1],
+            );
+        }
+    });
+    fed
 }
 
 /// Calls `run(row, u_start, u_end)` for every run of consecutive nonzero mask bytes of a
@@ -125,13 +166,15 @@ pub fn resolve_anchor(config: &Config, input: &Input) -> Config {
     }
 }
 
-/// Runs the whole pipeline on one loaded input.
+/// Runs the whole pipeline on one loaded input, with the skin ring `skin` for a depth frame
+/// (see [`feed`]).
 pub fn estimate(
     input: &Input,
     config: &Config,
     capacity: Option<usize>,
+    skin: Option<RingSpec>,
 ) -> (Result<Estimate, Error>, Timing) {
-    estimate_traced(input, config, capacity, None)
+    estimate_traced(input, config, capacity, skin, None)
 }
 
 /// [`estimate`], handing the traced contour points (camera frame, mm) to `contour`.
@@ -139,12 +182,13 @@ pub fn estimate_traced(
     input: &Input,
     config: &Config,
     capacity: Option<usize>,
+    skin: Option<RingSpec>,
     contour: Option<&mut Vec<[f32; 3]>>,
 ) -> (Result<Estimate, Error>, Timing) {
     let config = resolve_anchor(config, input);
     let mut est = Estimator::from_storage(storage_for(input, capacity));
     let t0 = Instant::now();
-    let fed = est.begin(&config).and_then(|_| feed(&mut est, input));
+    let fed = est.begin(&config).and_then(|_| feed(&mut est, input, skin));
     let t1 = Instant::now();
     let result = match contour {
         Some(out) => {
@@ -177,7 +221,11 @@ pub fn points_of(input: &Input, config: &Config) -> Vec<[f32; 3]> {
                 voxel_mm: 0.0,
                 ..*config
             };
-            if est.begin(&raw).and_then(|_| feed(&mut est, input)).is_err() {
+            if est
+                .begin(&raw)
+                .and_then(|_| feed(&mut est, input, None))
+                .is_err()
+            {
                 return Vec::new();
             }
             let mut g = est.grid().clone();

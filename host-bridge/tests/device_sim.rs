@@ -214,6 +214,7 @@ fn depth_frames_on_the_device_equal_fit() {
     for options in [
         &[][..],
         &["--mode", "paper", "--voxel", "2", "--state", "open"][..],
+        &["--no-skin"][..],
     ] {
         let mut args = stream_args(&sim.port, options, &inputs);
         args.extend(["--prefer", "depth"]);
@@ -237,13 +238,20 @@ fn depth_frames_on_the_device_equal_fit() {
             }
             let (sent, rt, per) = check_link(g);
             eprintln!(
-                "{} ({}): {sent} B sent, {per} B per masked pixel, {rt} ms round trip",
+                "{} ({}): {sent} B sent, {per} B per pixel sent, {rt} ms round trip",
                 g["input"],
                 g["state"].as_str().unwrap_or("error"),
             );
             assert!(
                 per < 2.0,
                 "depth rows are the compact form: {per} B per pixel"
+            );
+            // The skin ring goes along unless left out.
+            let ring = g["link"]["skin_pixels"].as_u64().expect("skin_pixels");
+            assert_eq!(
+                ring == 0,
+                options.contains(&"--no-skin"),
+                "{ring} ring pixels"
             );
             // Depth rows reach the same estimator bit for bit: everything but the clock agrees.
             assert_eq!(

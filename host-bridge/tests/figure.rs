@@ -15,6 +15,7 @@ use mouthpose::figure::fit::{
 use mouthpose::figure::{self, FitFigure, Outcome, Series, TruthOverlay};
 use mouthpose::input::Input;
 use mouthpose::run;
+use mouthpose::skin_ring::DEFAULT_RING;
 use mouthpose::synth::{self, MouthState as SynthState, Perturb, SceneSpec};
 use mouthpose_kernel::pipeline::Config;
 use mouthpose_kernel::{MouthState, StatePolicy};
@@ -166,7 +167,13 @@ fn fit_figures_show_cloud_model_contour_and_arrow_in_every_panel_for_each_state(
             ..Config::default()
         };
         let mut contour = Vec::new();
-        let (result, _) = run::estimate_traced(&input, &config, None, Some(&mut contour));
+        let (result, _) = run::estimate_traced(
+            &input,
+            &config,
+            None,
+            Some(DEFAULT_RING),
+            Some(&mut contour),
+        );
         let e = result.unwrap_or_else(|err| panic!("{state:?}: {err}"));
         let cloud = run::points_of(&input, &config);
         let path = dir.join(format!("{}.png", kernel_state.as_str()));
@@ -223,7 +230,7 @@ fn a_failed_fit_still_gets_a_figure_with_its_cloud_and_the_error() {
     let line: Vec<[f32; 3]> = (-40..40)
         .map(|t| [t as f32 * 0.5, t as f32 * 0.25, 300.0 + t as f32 * 0.1])
         .collect();
-    let (result, _) = run::estimate(&Input::Cloud(line.clone()), &Config::default(), None);
+    let (result, _) = run::estimate(&Input::Cloud(line.clone()), &Config::default(), None, None);
     let err = result.expect_err("a line cannot be fitted");
     let message = err.to_string();
     let path = dir.join("line.png");

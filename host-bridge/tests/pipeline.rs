@@ -344,7 +344,7 @@ fn the_cli_run_feed_gives_the_row_feed_estimate() {
                 let mut est =
                     Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
                 est.begin(&cfg).expect("begin");
-                mouthpose::run::feed(&mut est, &input).expect("feed");
+                mouthpose::run::feed(&mut est, &input, None).expect("feed");
                 assert_eq!(est.finish(), rows, "{state:?} {perturb:?} {mode:?}");
             }
         }
@@ -521,4 +521,106 @@ fn non_finite_points_are_counted_not_fitted() {
 
 fn f3(v: [f64; 3]) -> [f32; 3] {
     [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+/// Runs a synthetic scene as `mouthpose fit` does (`run::feed`: masked runs, then the skin ring
+/// `skin` around the mask).
+fn run_fed(
+    s: &synth::Scene,
+    config: &Config,
+    skin: Option<mouthpose::skin_ring::RingSpec>,
+) -> Result<Estimate, Error> {
+    let input = mouthpose::input::Input::Depth {
+        depth: s.depth.clone(),
+        mask: s.mask.clone(),
+        intrinsics: s.intrinsics,
+    };
+    let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
+    est.begin(config)?;
+    mouthpose::run::feed(&mut est, &input, skin)?;
+    est.finish()
+}
+
+/// Where the lips face the wrong way (a spoon took their place, an eroded mask, a closed mouth
+/// seen from above whose lower border hides behind its crest), the skin ring around the mask
+/// overrules them: the posture faces as the skin does, flagged `skin_facing` and low quality
+/// (`robust::skin_check`; scenes of the sixth session's validation set, seed 70707, and of
+/// fresh-4b, seed 77777: 20-74 deg off without the ring, 2-8 deg with it when measured).
+#[test]
+fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (state, perturb, seed, index) in [
+        (SynthState::Closed, Perturb::Spoon, 70707, 1),
+        (SynthState::Closed, Perturb::Spoon, 70707, 3),
+        (SynthState::HalfOpen, Perturb::Spoon, 70707, 12),
+        (SynthState::HalfOpen, Perturb::PoorSeg, 70707, 18),
+        (SynthState::Open, Perturb::Spoon, 70707, 8),
+        (SynthState::Closed, Perturb::None, 77777, 16),
+    ] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(state, perturb, 35.0, [200.0, 350.0]),
+            synth::scene_seed(seed, state, perturb, index),
+        );
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let name = format!("{seed} {state:?} {perturb:?} {index}");
+        let lips = run_fed(&s, &cfg, None).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let with = run_fed(&s, &cfg, Some(DEFAULT_RING)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let truth = f3(s.truth.normal);
+        let (off, now) = (deg(lips.pose.normal, truth), deg(with.pose.normal, truth));
+        assert!(
+            off > 20.0,
+            "{name}: the lips alone are only {off:.1} deg off"
+        );
+        assert!(
+            now < 10.0,
+            "{name}: {off:.1} deg -> {now:.1} deg with the ring"
+        );
+        assert!(
+            with.quality.flags.has(QualityFlags::SKIN_FACING) && with.quality.is_low(),
+            "{name}: {:?}",
+            with.quality
+        );
+        assert!(!lips.quality.flags.has(QualityFlags::SKIN_FACING));
+        // Only the facing changes: the centre, the state and the fitted model are the lips'.
+        assert_eq!(with.pose.centre_mm, lips.pose.centre_mm, "{name}");
+        assert_eq!((with.state, with.model), (lips.state, lips.model), "{name}");
+    }
+}
+
+/// The ring changes no estimate that agrees with it: on the regression scenes (seed 7, every
+/// state, clean and behind a spoon) every estimate with the ring is the lips' own, bit for bit,
+/// or it says `skin_facing`; and in the paper mode the ring changes nothing at all.
+#[test]
+fn the_skin_ring_changes_only_what_it_flags() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    let mut changed = 0;
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        for perturb in [Perturb::None, Perturb::Spoon] {
+            for (i, s) in scenes(state, perturb, 6).iter().enumerate() {
+                for mode in [Mode::Robust, Mode::Paper] {
+                    let cfg = Config {
+                        mode,
+                        state: StatePolicy::Given(kernel_state(state)),
+                        ..Config::default()
+                    };
+                    let lips = run_fed(s, &cfg, None);
+                    let with = run_fed(s, &cfg, Some(DEFAULT_RING));
+                    let flagged = with
+                        .as_ref()
+                        .is_ok_and(|e| e.quality.flags.has(QualityFlags::SKIN_FACING));
+                    if flagged {
+                        assert_eq!(mode, Mode::Robust, "{state:?} {perturb:?} {i}");
+                        changed += 1;
+                    } else {
+                        assert_eq!(with, lips, "{state:?} {perturb:?} {i} {mode:?}");
+                    }
+                }
+            }
+        }
+    }
+    // Behind a spoon some lips face the wrong way; most estimates agree with the skin.
+    assert!(changed < 18, "{changed} of 36 robust estimates changed");
 }

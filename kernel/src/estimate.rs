@@ -126,6 +126,12 @@ impl QualityFlags {
     /// semi-axes are the arc's extent, and the fit figures the arc plane's depth residuals.
     /// Always low quality.
     pub const NO_CURVE_FIT: u16 = 1 << 10;
+    /// The lips' own facing disagreed with the plane of the skin around the mouth mask by
+    /// more than 10° ([`crate::skin`]); the posture's normal is the skin's (the centre and the
+    /// fitted model are the lips'). Seen when the far lip's border hides behind its crest, a
+    /// spoon covers the lips or takes their place, or an eroded mask leaves too little lip.
+    /// Always low quality.
+    pub const SKIN_FACING: u16 = 1 << 11;
 
     /// Is `flag` set?
     pub const fn has(self, flag: u16) -> bool {
@@ -133,7 +139,7 @@ impl QualityFlags {
     }
     /// Names of the set flags, for printing.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        const NAMES: [(u16, &str); 11] = [
+        const NAMES: [(u16, &str); 12] = [
             (QualityFlags::PARTIAL_CONTOUR, "partial_contour"),
             (QualityFlags::OCCLUDER, "occluder"),
             (QualityFlags::ONE_SIDED, "one_sided"),
@@ -145,6 +151,7 @@ impl QualityFlags {
             (QualityFlags::OBLIQUE, "oblique"),
             (QualityFlags::CONCAVE, "concave"),
             (QualityFlags::NO_CURVE_FIT, "no_curve_fit"),
+            (QualityFlags::SKIN_FACING, "skin_facing"),
         ];
         NAMES
             .into_iter()

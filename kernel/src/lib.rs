@@ -10,7 +10,8 @@
 //! points ────────────┘   (streaming: only the voxel accumulators are stored)
 //! ```
 //! [`pipeline::Estimator`] is the one entry point: feed it points ([`pipeline::Estimator::push_point`])
-//! or masked depth rows ([`pipeline::Estimator::push_depth_row`]), then call
+//! or masked depth rows ([`pipeline::Estimator::push_depth_row`]), optionally the skin around
+//! the mask ([`pipeline::Estimator::push_skin_run`]), then call
 //! [`pipeline::Estimator::finish`] for an [`Estimate`] or a typed [`Error`].
 //!
 //! ## Modules
@@ -21,6 +22,8 @@
 //!   Hyper, geometric refinement).
 //! - `robust` / `paper`: the two estimation modes (private; chosen by [`estimate::Mode`]).
 //! - [`pose`]: posture frame, Euler ZYX, `T_mp` (Eq. 11), angle and Euler deviations.
+//! - [`skin`]: the skin ring just outside the mouth mask, as depth-binned plane moments (the
+//!   robust mode checks the lips' facing against it).
 //! - [`state`]: mouth state, given or classified from the geometry.
 //! - [`estimate`]: the result type.
 //! - `wire`: the serial protocol (COBS + CRC-32 framed postcard messages; `docs/PROTOCOL.md`).
@@ -54,6 +57,7 @@ pub mod pose;
 mod robust;
 #[cfg(feature = "wire")]
 pub mod service;
+pub mod skin;
 pub mod state;
 pub mod voxel;
 #[cfg(feature = "wire")]

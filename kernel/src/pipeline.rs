@@ -17,6 +17,7 @@ use crate::camera::{self, Intrinsics};
 use crate::error::{ConfigError, Error};
 use crate::estimate::{Estimate, Mode, PointCounts, Quality, QualityFlags};
 use crate::pose::angle_between_rad;
+use crate::skin::SkinRing;
 use crate::state::StatePolicy;
 use crate::voxel::{Anchor, Voxel, VoxelGrid};
 use crate::{paper, robust};
@@ -48,10 +49,12 @@ impl Default for Config {
     }
 }
 
-/// The streaming estimator over voxel storage `S` (`[Voxel; N]` on a device: `N * 20` bytes).
+/// The streaming estimator over voxel storage `S` (`[Voxel; N]` on a device: `N * 20` bytes),
+/// plus the skin ring's moments ([`crate::skin`], 480 bytes more).
 #[derive(Debug, Clone)]
 pub struct Estimator<S> {
     grid: VoxelGrid<S>,
+    skin: SkinRing,
     config: Config,
     input: u32,
 }
@@ -61,6 +64,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     pub fn from_storage(storage: S) -> Self {
         Estimator {
             grid: VoxelGrid::from_storage(storage),
+            skin: SkinRing::new(),
             config: Config::default(),
             input: 0,
         }
@@ -71,6 +75,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         self.grid
             .reset(config.voxel_mm, config.anchor)
             .map_err(Error::InvalidConfig)?;
+        self.skin.reset();
         self.config = *config;
         self.input = 0;
         Ok(())
@@ -127,6 +132,47 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         Ok(())
     }
 
+    /// The skin ring of the current frame.
+    pub fn skin(&self) -> &SkinRing {
+        &self.skin
+    }
+
+    /// Adds one point of the skin around the mouth (camera frame, mm): a pixel in a ring just
+    /// outside the mouth mask ([`crate::skin`]). Push these after the mouth's own points: the
+    /// ring's depth bins are placed around the mouth points' mean when the first ring point
+    /// arrives. Ring points are not mouth points: they are not counted as input.
+    pub fn push_skin_point(&mut self, p_mm: [f32; 3]) {
+        self.place_skin();
+        self.skin.push(p_mm);
+    }
+
+    /// Places the skin ring's bins around the mouth points' mean, once per frame (one pass
+    /// over the grid's storage at the first ring point).
+    fn place_skin(&mut self) {
+        if !self.skin.has_origin() {
+            if let Some(mean) = self.grid.mean_mm() {
+                self.skin.set_origin(mean);
+            }
+        }
+    }
+
+    /// Adds a run of skin-ring pixels `u_start..u_start + depth.len()` on `row` (see
+    /// [`Estimator::push_skin_point`]). Zero counts are skipped.
+    pub fn push_skin_run(
+        &mut self,
+        intrinsics: &Intrinsics,
+        row: u16,
+        u_start: u16,
+        depth: &[u16],
+    ) -> Result<(), Error> {
+        intrinsics.validate().map_err(Error::InvalidConfig)?;
+        self.place_skin();
+        let skin = &mut self.skin;
+        camera::deproject_run(intrinsics, row, u_start, depth, |p| skin.push(p))
+            .map_err(Error::InvalidConfig)?;
+        Ok(())
+    }
+
     /// Finishes the frame: down-sampled cloud -> model -> posture.
     ///
     /// A grid overflow is an error ([`Error::CapacityExceeded`] with the dropped count): a
@@ -169,6 +215,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
                     removed,
                     contour_sink,
                 )
+                .map(|e| robust::skin_check::apply(e, &self.skin))
             }
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
         };
@@ -196,6 +243,7 @@ impl<const N: usize> Estimator<[Voxel; N]> {
     pub const fn new() -> Self {
         Estimator {
             grid: VoxelGrid::new(),
+            skin: SkinRing::new(),
             config: DEFAULT_CONFIG,
             input: 0,
         }

@@ -256,21 +256,28 @@ fn push_points<S: AsRef<[Voxel]> + AsMut<[Voxel]>>(
     Ok(n)
 }
 
-fn push_rows<S: AsRef<[Voxel]> + AsMut<[Voxel]>>(
+/// Decodes row records and pushes their runs: the mouth's pixels, or with `skin` the skin
+/// ring's. One function for both, so the record decoder is linked once.
+fn push_runs<S: AsRef<[Voxel]> + AsMut<[Voxel]>>(
     estimator: &mut Estimator<S>,
     intrinsics: &Intrinsics,
     data: DepthRowData<'_>,
+    skin: bool,
 ) -> Result<u32, WireError> {
     data.for_each_run(intrinsics.width, intrinsics.height, |run| {
-        estimator
-            .push_depth_run(intrinsics, run.row, run.u_start, run.depth)
-            .map_err(|_| WireError::DataOutOfRange)
+        let pushed = if skin {
+            estimator.push_skin_run(intrinsics, run.row, run.u_start, run.depth)
+        } else {
+            estimator.push_depth_run(intrinsics, run.row, run.u_start, run.depth)
+        };
+        pushed.map_err(|_| WireError::DataOutOfRange)
     })
 }
 
 enum Payload<'a> {
     Points(PointData<'a>),
     Rows(DepthRowData<'a>),
+    Skin(DepthRowData<'a>),
 }
 
 impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Core<S> {
@@ -305,6 +312,9 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Core<S> {
                 self.chunk(seq, chunk, 5, Payload::Rows(rows))
             }
             HostMsg::EndFrame { seq, chunks } => self.end(seq, chunks),
+            HostMsg::SkinRowsChunk { seq, chunk, rows } => {
+                self.chunk(seq, chunk, 7, Payload::Skin(rows))
+            }
         }
     }
 
@@ -375,7 +385,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Core<S> {
     ) -> Option<DeviceMsg<'static>> {
         let kind = match payload {
             Payload::Points(_) => FrameKind::Points,
-            Payload::Rows(_) => FrameKind::DepthRows,
+            Payload::Rows(_) | Payload::Skin(_) => FrameKind::DepthRows,
         };
         let f = match &mut self.frame {
             FrameState::Open(f) => f,
@@ -407,8 +417,14 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Core<S> {
         }
         let pushed = match (payload, &self.setup) {
             (Payload::Points(p), _) => push_points(&mut self.estimator, p),
-            (Payload::Rows(r), Some(setup)) => push_rows(&mut self.estimator, &setup.intrinsics, r),
-            (Payload::Rows(_), None) => Err(WireError::DataOutOfRange),
+            (Payload::Rows(r), Some(setup)) => {
+                push_runs(&mut self.estimator, &setup.intrinsics, r, false)
+            }
+            // Ring pixels are not the frame's points: counted as none.
+            (Payload::Skin(r), Some(setup)) => {
+                push_runs(&mut self.estimator, &setup.intrinsics, r, true).map(|_| 0)
+            }
+            (Payload::Rows(_) | Payload::Skin(_), None) => Err(WireError::DataOutOfRange),
         };
         match pushed {
             Ok(n) => {
@@ -915,14 +931,16 @@ mod tests {
             intrinsics: d405(),
             config: c,
         });
-        rig.send(&HostMsg::Hello { protocol: 2 });
+        rig.send(&HostMsg::Hello {
+            protocol: PROTOCOL_VERSION + 1,
+        });
         assert_eq!(
             rig.take(),
             [
                 Reply::ConfigRejected(ConfigError::FocalLength),
                 Reply::ConfigRejected(ConfigError::VoxelSize),
                 Reply::ConfigRejected(ConfigError::AnchorBound),
-                Reply::VersionMismatch(PROTOCOL_VERSION, 2),
+                Reply::VersionMismatch(PROTOCOL_VERSION, PROTOCOL_VERSION + 1),
             ]
         );
         assert!(!rig.svc.is_configured());
@@ -934,7 +952,9 @@ mod tests {
             board: "a-board-name-much-longer-than-32-bytes-é",
             ..ID
         });
-        let Some(DeviceMsg::Info(info)) = svc.handle(&HostMsg::Hello { protocol: 1 }) else {
+        let Some(DeviceMsg::Info(info)) = svc.handle(&HostMsg::Hello {
+            protocol: PROTOCOL_VERSION,
+        }) else {
             panic!("no Info")
         };
         assert_eq!(info.board.len(), MAX_BOARD_NAME_BYTES);

@@ -361,6 +361,34 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
         &self.cells.as_ref()[..self.len]
     }
 
+    /// The mean of the voxel centroids, each weighted by its point count (the mean of the
+    /// points stored so far), mm; `None` when empty. One pass over the storage, before or after
+    /// [`VoxelGrid::finalize`].
+    pub fn mean_mm(&self) -> Option<[f32; 3]> {
+        let cells = self.cells.as_ref();
+        let (v, origin) = (self.voxel_mm, self.origin_mm);
+        // Raw points (no down-sampling) fill the front; voxels are spread until finalized.
+        let occupied = if v > 0.0 && !self.finalized {
+            cells
+        } else {
+            &cells[..self.len]
+        };
+        let (mut n, mut sum) = (0.0f32, [0.0f32; 3]);
+        for c in occupied.iter().filter(|c| c.count > 0) {
+            let w = f32::from(c.count);
+            for a in 0..3 {
+                let centroid = if v > 0.0 && !self.finalized {
+                    origin[a] + f32::from(c.key[a]) * v + c.sum_mm[a] / w
+                } else {
+                    c.sum_mm[a]
+                };
+                sum[a] += w * centroid;
+            }
+            n += w;
+        }
+        (n > 0.0).then(|| [sum[0] / n, sum[1] / n, sum[2] / n])
+    }
+
     /// [`VoxelGrid::finalize`], handing out the cells mutably (the estimator reorders them).
     pub(crate) fn finalize_mut(&mut self) -> &mut [Voxel] {
         self.finalize();
@@ -543,6 +571,38 @@ mod tests {
                 sum_mm: [0.0; 3],
             })
             .collect()
+    }
+
+    #[test]
+    fn the_mean_is_the_points_mean_before_and_after_finalizing() {
+        let pts: std::vec::Vec<[f32; 3]> = (0..500)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                [
+                    30.0 + 9.0 * libm::cosf(t),
+                    -12.0 + 4.0 * libm::sinf(t),
+                    310.0 + (i % 7) as f32,
+                ]
+            })
+            .collect();
+        let n = pts.len() as f32;
+        let want = [0, 1, 2].map(|a| pts.iter().map(|p| p[a]).sum::<f32>() / n);
+        for voxel_mm in [0.0, 1.0, 3.0] {
+            let mut g = VoxelGrid::from_storage([Voxel::EMPTY; 1024]);
+            g.reset(voxel_mm, Anchor::World).unwrap();
+            assert_eq!(g.mean_mm(), None);
+            pts.iter().for_each(|p| g.push(*p));
+            for stage in ["before", "after"] {
+                let m = g.mean_mm().expect("points");
+                for a in 0..3 {
+                    assert!(
+                        (m[a] - want[a]).abs() < 1e-3,
+                        "{voxel_mm} {stage}: {m:?} {want:?}"
+                    );
+                }
+                g.finalize();
+            }
+        }
     }
 
     #[test]

@@ -109,8 +109,13 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         };
         let name = spec.name();
         let mut contour = Vec::new();
-        let (result, timing) =
-            run::estimate_traced(&input, &config, args.kernel.capacity, Some(&mut contour));
+        let (result, timing) = run::estimate_traced(
+            &input,
+            &config,
+            args.kernel.capacity,
+            args.kernel.skin(),
+            Some(&mut contour),
+        );
         let truth = spec.scene_dir().and_then(scene_truth);
         if let Some(paths) = &mut figures {
             let message = result

@@ -7,6 +7,8 @@
 use std::path::PathBuf;
 
 use mouthpose_kernel::pipeline::Config;
+
+use crate::skin_ring::{RingSpec, DEFAULT_RING};
 use mouthpose_kernel::voxel::Anchor;
 use mouthpose_kernel::{Mode, MouthState, StatePolicy};
 
@@ -71,9 +73,18 @@ pub struct KernelArgs {
     /// For scene directories holding both, read the depth frame or the cloud.
     #[arg(long, value_enum, default_value_t = Prefer::Depth)]
     pub prefer: Prefer,
+    /// Depth frames: leave out the skin ring around the mouth mask (2.5-10 mm outside it),
+    /// which the robust mode checks the lips' facing against; the lips alone, as the paper.
+    #[arg(long)]
+    pub no_skin: bool,
 }
 
 impl KernelArgs {
+    /// The skin ring to feed with depth frames ([`crate::skin_ring`]), unless `--no-skin`.
+    pub fn skin(&self) -> Option<RingSpec> {
+        (!self.no_skin).then_some(DEFAULT_RING)
+    }
+
     /// The kernel configuration (the Open3D bound is filled in per input).
     pub fn config(&self) -> Config {
         Config {

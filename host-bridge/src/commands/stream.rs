@@ -9,8 +9,9 @@
 //! `timing_us` measured at the host (`voxel`: writing the frame, while the device accumulates
 //! it; `fit`: from the last byte written to the `Result`; `total`: the round trip) and a
 //! `link` object: `bytes_sent`, `bytes_received` (everything for this input, retries and a
-//! `Configure` included), `round_trip_ms`, `retries`, and `bytes_per_masked_pixel` (wire
-//! bytes of one send of the frame per masked pixel or point).
+//! `Configure` included), `round_trip_ms`, `retries`, `skin_pixels` (the skin ring's pixels
+//! sent with a depth frame; `--no-skin` sends none) and `bytes_per_masked_pixel` (wire bytes of
+//! one send of the frame per pixel or point it carries, masked and ring pixels alike).
 //!
 //! A failed input is reported (`ok: false`, `error.kind`, `error.message`), never dropped. If
 //! the link itself fails (the port closes, or the device stops answering even a `Ping`), the
@@ -43,6 +44,7 @@ use crate::input::{Input, SCENE_TRUTH};
 use crate::link::{self, FrameData, FrameReport, Link, LinkError, LinkOptions, LinkStats, Traffic};
 use crate::report;
 use crate::run::{self, Timing};
+use crate::skin_ring::RingSpec;
 use crate::truth::{self, Truth};
 
 /// Serial link options.
@@ -266,13 +268,14 @@ pub fn run(args: &StreamArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
         let before = link.traffic();
         let as_sent = as_sent(&input);
         figures.sent += 1;
-        let sent = stream_one(&mut link, &name, &as_sent, &config);
+        let sent = stream_one(&mut link, &name, &as_sent, &config, args.kernel.skin());
         let traffic = link.traffic().since(before);
         let report = match sent {
             Ok(r) => {
                 figures.answered += 1;
                 if args.verify {
-                    let (local, _) = run::estimate(&as_sent, &config, Some(cells));
+                    let (local, _) =
+                        run::estimate(&as_sent, &config, Some(cells), args.kernel.skin());
                     figures.verified += 1;
                     match agreement(&r.outcome, &local) {
                         Agreement::Exact => figures.verified_exact += 1,
@@ -385,13 +388,15 @@ fn as_sent(input: &Input) -> Cow<'_, Input> {
     }
 }
 
-/// Configures the device for `input` (if it is not already) and sends it; `input` is as sent
-/// ([`as_sent`]), so that Open3D anchoring uses the device's own minimum bound.
+/// Configures the device for `input` (if it is not already) and sends it, a depth frame with
+/// the skin ring `skin`; `input` is as sent ([`as_sent`]), so that Open3D anchoring uses the
+/// device's own minimum bound.
 fn stream_one<T: link::Transport>(
     link: &mut Link<T>,
     name: &str,
     input: &Input,
     config: &Config,
+    skin: Option<RingSpec>,
 ) -> Result<FrameReport, LinkError> {
     match input {
         Input::Cloud(sendable) => {
@@ -409,12 +414,14 @@ fn stream_one<T: link::Transport>(
             link.configure(*intrinsics, run::resolve_anchor(config, input))?;
             let width = u16::try_from(depth.width)
                 .map_err(|_| LinkError::Encode(mouthpose_kernel::wire::WireError::ImageShape))?;
+            let ring = skin.map(|spec| crate::skin_ring::ring_mask(depth, mask, intrinsics, spec));
             link.frame(
                 name,
                 FrameData::DepthRows {
                     width,
                     depth: &depth.data,
                     mask: &mask.data,
+                    skin: ring.as_deref(),
                 },
             )
         }
@@ -438,19 +445,29 @@ fn link_json(r: &FrameReport, t: &Traffic) -> Value {
         "bytes_received": t.bytes_received,
         "round_trip_ms": ms,
         "retries": r.retries,
-        "bytes_per_masked_pixel": bytes_per_masked_pixel(r.wire.wire_bytes, r.wire.points)
+        "skin_pixels": r.wire.skin_pixels,
+        "bytes_per_masked_pixel": bytes_per_pixel(r)
             .map(|b| (f64::from(b) * 1000.0).round() / 1000.0),
     })
 }
 
+/// Wire bytes of one send of the frame per pixel (or point) it carries, the skin ring's
+/// pixels included.
+fn bytes_per_pixel(r: &FrameReport) -> Option<f32> {
+    bytes_per_masked_pixel(
+        r.wire.wire_bytes,
+        r.wire.points.saturating_add(r.wire.skin_pixels),
+    )
+}
+
 fn link_text(r: &FrameReport, t: &Traffic) -> String {
-    let per = bytes_per_masked_pixel(r.wire.wire_bytes, r.wire.points)
-        .map_or_else(|| "-".to_string(), |b| format!("{b:.2}"));
+    let per = bytes_per_pixel(r).map_or_else(|| "-".to_string(), |b| format!("{b:.2}"));
     format!(
-        "{} B sent, {} B received, {} chunks, {per} B per masked pixel, {:.2} ms round trip, {} retries",
+        "{} B sent, {} B received, {} chunks, {} skin-ring pixels, {per} B per pixel, {:.2} ms round trip, {} retries",
         t.bytes_sent,
         t.bytes_received,
         r.wire.chunks,
+        r.wire.skin_pixels,
         r.round_trip.as_secs_f64() * 1e3,
         r.retries
     )

@@ -184,6 +184,9 @@ pub enum FrameData<'a> {
         depth: &'a [u16],
         /// Mask.
         mask: &'a [u8],
+        /// The skin ring around the mask (same shape, nonzero = ring pixel), sent after the
+        /// masked rows as `SkinRowsChunk`s; `None` sends none.
+        skin: Option<&'a [u8]>,
     },
 }
 
@@ -478,9 +481,18 @@ impl<T: Transport> Link<T> {
             self.next_seq = self.next_seq.wrapping_add(1);
             let mut enc = match data {
                 FrameData::Points(p) => FrameEncoder::points(seq, p),
-                FrameData::DepthRows { width, depth, mask } => {
-                    FrameEncoder::depth_rows(seq, width, depth, mask)
-                }
+                FrameData::DepthRows {
+                    width,
+                    depth,
+                    mask,
+                    skin: None,
+                } => FrameEncoder::depth_rows(seq, width, depth, mask),
+                FrameData::DepthRows {
+                    width,
+                    depth,
+                    mask,
+                    skin: Some(skin),
+                } => FrameEncoder::depth_rows_with_skin(seq, width, depth, mask, skin),
             }
             .map_err(LinkError::Encode)?;
             let t0 = Instant::now();

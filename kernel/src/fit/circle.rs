@@ -618,7 +618,11 @@ where
                 // step that delivers much less was taken where the model is poor (a weakly
                 // held direction, such as a near circle's angle, moved far): small as its gain
                 // is, it says nothing about convergence, and the next step is damped more.
-                let predicted = -(2.0 * cur.jtr.dot(&s) + (cur.jtj * s).dot(&s));
+                let mut predicted = 0.0f32;
+                for i in 0..N {
+                    let jts: f32 = (0..N).map(|j| cur.jtj[(i, j)] * s[j]).sum();
+                    predicted -= s[i] * (2.0 * cur.jtr[i] + jts);
+                }
                 let trusted = drop >= LM_TRUSTED_GAIN_RATIO * predicted;
                 params = x;
                 cur = ne;

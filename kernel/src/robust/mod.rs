@@ -22,6 +22,7 @@ pub(crate) mod closed;
 pub(crate) mod components;
 pub(crate) mod contour;
 pub(crate) mod gate;
+pub(crate) mod skin_check;
 
 use crate::error::{Degeneracy, Error};
 use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};

@@ -2,7 +2,7 @@
 //! (`BeginFrame`, chunks, `EndFrame`), with the numbers for the link budget.
 
 use super::points::{point_to_wire, PointData, MAX_POINTS_PER_CHUNK};
-use super::rows::{DepthRowData, DepthRowsPacker};
+use super::rows::DepthRowsPacker;
 use super::{encode_host, FrameKind, HostMsg, WireError, MAX_CHUNK_DATA_BYTES};
 
 /// Bits per byte on a UART with 8 data bits, no parity and one stop bit (8N1): start + 8 + stop.
@@ -26,6 +26,8 @@ pub struct FrameStats {
     /// Everything written to the wire for the frame: `BeginFrame`, chunks and `EndFrame`, with
     /// CRC, COBS and delimiters.
     pub wire_bytes: u32,
+    /// Skin-ring pixels sent (`SkinRowsChunk`s; not in `points`).
+    pub skin_pixels: u32,
 }
 
 impl FrameStats {
@@ -50,7 +52,11 @@ enum Source<'a> {
         points_mm: &'a [[f32; 3]],
         next: usize,
     },
-    DepthRows(DepthRowsPacker<'a>),
+    DepthRows {
+        rows: DepthRowsPacker<'a>,
+        /// The skin ring's pixels, sent after the rows.
+        skin: Option<DepthRowsPacker<'a>>,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,8 +131,27 @@ impl<'a> FrameEncoder<'a> {
             seq,
             FrameKind::DepthRows,
             points,
-            Source::DepthRows(packer),
+            Source::DepthRows {
+                rows: packer,
+                skin: None,
+            },
         ))
+    }
+
+    /// [`FrameEncoder::depth_rows`], then the skin ring's pixels (`skin`: nonzero = ring, the
+    /// same shape as `mask`) as `SkinRowsChunk`s.
+    pub fn depth_rows_with_skin(
+        seq: u32,
+        width: u16,
+        depth: &'a [u16],
+        mask: &'a [u8],
+        skin: &'a [u8],
+    ) -> Result<Self, WireError> {
+        let mut e = Self::depth_rows(seq, width, depth, mask)?;
+        if let Source::DepthRows { skin: s, .. } = &mut e.source {
+            *s = Some(DepthRowsPacker::new(width, depth, skin)?);
+        }
+        Ok(e)
     }
 
     fn with(seq: u32, kind: FrameKind, points: u32, source: Source<'a>) -> Self {
@@ -218,17 +243,32 @@ impl<'a> FrameEncoder<'a> {
                 };
                 (encode_host(&msg, out), len)
             }
-            Source::DepthRows(packer) => {
-                let (rows, _pixels): (DepthRowData<'_>, u32) = match packer.pack(data) {
-                    Ok(Some(v)) => v,
-                    Ok(None) => return None,
+            Source::DepthRows { rows, skin } => {
+                let (packed, is_skin) = match rows.pack(data) {
+                    Ok(Some((r, _pixels))) => (r, false),
+                    Ok(None) => match skin.as_mut().map(|p| p.pack(data)) {
+                        Some(Ok(Some((r, pixels)))) => {
+                            stats.skin_pixels = stats.skin_pixels.saturating_add(pixels);
+                            (r, true)
+                        }
+                        Some(Err(e)) => return Some(Err(e)),
+                        Some(Ok(None)) | None => return None,
+                    },
                     Err(e) => return Some(Err(e)),
                 };
-                let len = rows.as_bytes().len();
-                let msg = HostMsg::DepthRowsChunk {
-                    seq: *seq,
-                    chunk,
-                    rows,
+                let len = packed.as_bytes().len();
+                let msg = if is_skin {
+                    HostMsg::SkinRowsChunk {
+                        seq: *seq,
+                        chunk,
+                        rows: packed,
+                    }
+                } else {
+                    HostMsg::DepthRowsChunk {
+                        seq: *seq,
+                        chunk,
+                        rows: packed,
+                    }
                 };
                 (encode_host(&msg, out), len)
             }

@@ -29,11 +29,11 @@
 //!
 //! let mut tx = [0u8; wire::MAX_FRAME_BYTES];
 //! let n = wire::encode_host(&HostMsg::Hello { protocol: wire::PROTOCOL_VERSION }, &mut tx).unwrap();
-//! assert_eq!(&tx[..n], &[0x01, 0x06, 0x01, 0x69, 0x22, 0xDE, 0x36, 0x00]);
+//! assert_eq!(&tx[..n], &[0x01, 0x06, 0x02, 0xD3, 0x73, 0xD7, 0xAF, 0x00]);
 //!
 //! let mut rx = FrameAccumulator::<{ wire::MAX_FRAME_BYTES }>::new();
 //! if let Feed::Frame { message, .. } = rx.feed(&tx[..n]) {
-//!     assert_eq!(wire::decode_host(message), Ok(HostMsg::Hello { protocol: 1 }));
+//!     assert_eq!(wire::decode_host(message), Ok(HostMsg::Hello { protocol: 2 }));
 //! }
 //! ```
 #![deny(
@@ -70,8 +70,9 @@ pub use points::{point_from_wire, point_to_wire, PointData, MAX_POINTS_PER_CHUNK
 pub use rows::{masked_pixels, DepthRowData, DepthRowsPacker, DepthRun};
 
 /// Version of this protocol; [`HostMsg::Hello`] and [`Info::protocol`] carry it. Any change to a
-/// message's bytes increments it.
-pub const PROTOCOL_VERSION: u16 = 1;
+/// message's bytes increments it, and so does a new message the host relies on (2: the skin
+/// ring, [`HostMsg::SkinRowsChunk`]).
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Longest frame on the wire, bytes: COBS-encoded message and CRC plus the `0x00` delimiter.
 /// The receive buffer of each side ([`FrameAccumulator`]) is this big: 1 KiB of RAM.
@@ -243,10 +244,23 @@ pub enum HostMsg<'a> {
         /// Chunks sent for it.
         chunks: u16,
     },
+    /// Tag 7. Skin-ring pixels of depth-row frame `seq` ([`crate::skin`]): the same row
+    /// records as [`HostMsg::DepthRowsChunk`], of the pixels just outside the mouth mask. Sent
+    /// after the frame's `DepthRowsChunk`s, numbered on with them; not counted in the frame's
+    /// `points`.
+    SkinRowsChunk {
+        /// The open frame.
+        seq: u32,
+        /// The frame's next chunk number (after its `DepthRowsChunk`s).
+        chunk: u16,
+        /// Row records of ring pixels.
+        #[serde(borrow)]
+        rows: DepthRowData<'a>,
+    },
 }
 
 /// Number of [`HostMsg`] tags.
-pub const HOST_MSG_TAGS: u32 = 7;
+pub const HOST_MSG_TAGS: u32 = 8;
 
 /// Firmware version, semantic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -93,7 +93,7 @@ const POINTS_EXAMPLE: [[i32; 3]; 2] = [[100, 200, 30000], [150, 200, 30020]];
 /// Two rows of three pixels: row 0 columns 1-2 (3000, 3001), row 1 column 1 (2999).
 const ROWS_EXAMPLE: [u8; 13] = [0, 1, 1, 2, 0xF1, 0x2E, 3, 1, 1, 1, 1, 0xEF, 0x2E];
 
-fn host_examples(points: PointData<'static>) -> [(&'static str, HostMsg<'static>); 7] {
+fn host_examples(points: PointData<'static>) -> [(&'static str, HostMsg<'static>); 8] {
     [
         (
             "Hello",
@@ -139,6 +139,14 @@ fn host_examples(points: PointData<'static>) -> [(&'static str, HostMsg<'static>
             },
         ),
         ("EndFrame", HostMsg::EndFrame { seq: 7, chunks: 1 }),
+        (
+            "SkinRowsChunk",
+            HostMsg::SkinRowsChunk {
+                seq: 7,
+                chunk: 1,
+                rows: DepthRowData::from_bytes(&ROWS_EXAMPLE),
+            },
+        ),
     ]
 }
 
@@ -227,9 +235,9 @@ fn points_example() -> PointData<'static> {
 }
 
 /// Golden frames of [`host_examples`], in order.
-const HOST_GOLDEN: [&[u8]; 7] = [
+const HOST_GOLDEN: [&[u8]; 8] = [
     // Hello
-    &[0x01, 0x06, 0x01, 0x69, 0x22, 0xDE, 0x36, 0x00],
+    &[0x01, 0x06, 0x02, 0xD3, 0x73, 0xD7, 0xAF, 0x00],
     // Ping
     &[0x07, 0x01, 0x2A, 0x68, 0xEA, 0x79, 0x83, 0x00],
     // Configure
@@ -252,14 +260,19 @@ const HOST_GOLDEN: [&[u8]; 7] = [
     ],
     // EndFrame
     &[0x08, 0x06, 0x07, 0x01, 0xF1, 0x03, 0x8A, 0xC3, 0x00],
+    // SkinRowsChunk
+    &[
+        0x05, 0x07, 0x07, 0x01, 0x0D, 0x11, 0x01, 0x01, 0x02, 0xF1, 0x2E, 0x03, 0x01, 0x01, 0x01,
+        0x01, 0xEF, 0x2E, 0x29, 0x35, 0xB0, 0x52, 0x00,
+    ],
 ];
 
 /// Golden frames of [`device_examples`], in order.
 const DEVICE_GOLDEN: [&[u8]; 15] = [
     // Info
     &[
-        0x01, 0x02, 0x01, 0x02, 0x01, 0x16, 0x09, 0x73, 0x74, 0x6D, 0x33, 0x32, 0x66, 0x34, 0x30,
-        0x35, 0x80, 0x20, 0x80, 0x08, 0x40, 0xC0, 0x07, 0xB1, 0x03, 0x26, 0x66, 0x00,
+        0x01, 0x02, 0x02, 0x02, 0x01, 0x16, 0x09, 0x73, 0x74, 0x6D, 0x33, 0x32, 0x66, 0x34, 0x30,
+        0x35, 0x80, 0x20, 0x80, 0x08, 0x40, 0xC0, 0x07, 0x52, 0x81, 0x38, 0x1D, 0x00,
     ],
     // Pong
     &[0x07, 0x01, 0x2A, 0x68, 0xEA, 0x79, 0x83, 0x00],
@@ -910,4 +923,148 @@ fn wire_error_display_is_informative() {
     assert_eq!(s, "unknown message tag 9");
     let s = std::format!("{}", WireError::MessageTooLong);
     assert!(s.contains("1012"));
+}
+
+/// The skin ring of [`mouth_scene`]'s mask for the tests: the pixels of the ellipse grown by
+/// 8 px that are not in the mask, on even rows.
+fn scene_ring(mask: &[u8]) -> Vec<u8> {
+    let mut ring = std::vec![0u8; mask.len()];
+    for v in (0..480usize).step_by(2) {
+        for u in 0..848usize {
+            let (du, dv) = (u as f32 - 424.0, v as f32 - 240.0);
+            let grown = (du / 40.5) * (du / 40.5) + (dv / 38.5) * (dv / 38.5);
+            let i = v * 848 + u;
+            if grown <= 1.0 && mask[i] == 0 {
+                ring[i] = 1;
+            }
+        }
+    }
+    ring
+}
+
+/// A frame with its skin ring: the ring's pixels follow the masked rows as `SkinRowsChunk`s,
+/// numbered on with them; `BeginFrame` announces the masked pixels only; the service fed the
+/// stream answers with what an estimator fed the rows and then the ring gives, bit for bit.
+#[test]
+fn skin_ring_chunks_follow_the_rows_and_reach_the_estimate() {
+    use crate::service::{Identity, Service};
+    let (depth, mask) = mouth_scene(7);
+    let ring = scene_ring(&mask);
+    let mut enc = FrameEncoder::depth_rows_with_skin(4, 848, &depth, &mask, &ring).unwrap();
+    let frames = encode_frame(&mut enc);
+    let s = enc.stats();
+    assert_eq!(s.points, masked_pixels(&mask));
+    assert_eq!(s.skin_pixels, masked_pixels(&ring));
+    assert!(s.skin_pixels > 500, "{}", s.skin_pixels);
+    let mut kinds = Vec::new();
+    let mut ring_seen = std::vec![0u8; ring.len()];
+    for (i, f) in frames.iter().enumerate() {
+        let msg_bytes = feed_one(f).unwrap();
+        match decode_host(&msg_bytes).unwrap() {
+            HostMsg::DepthRowsChunk { chunk, .. } => kinds.push((chunk, false)),
+            HostMsg::SkinRowsChunk { seq, chunk, rows } => {
+                assert_eq!(seq, 4);
+                kinds.push((chunk, true));
+                rows.for_each_run(848, 480, |run| {
+                    for k in 0..run.depth.len() {
+                        ring_seen[usize::from(run.row) * 848 + usize::from(run.u_start) + k] = 1;
+                    }
+                    Ok(())
+                })
+                .unwrap();
+            }
+            HostMsg::EndFrame { chunks, .. } => assert_eq!(chunks, s.chunks),
+            HostMsg::BeginFrame { .. } => assert_eq!(i, 0),
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    assert_eq!(ring_seen, ring);
+    // Chunks numbered 0.. in order, every ring chunk after every row chunk.
+    assert!(kinds
+        .iter()
+        .enumerate()
+        .all(|(i, (c, _))| usize::from(*c) == i));
+    let Some(first_skin) = kinds.iter().position(|(_, skin)| *skin) else {
+        panic!("no ring chunks")
+    };
+    assert!(kinds[first_skin..].iter().all(|(_, skin)| *skin));
+    assert!(first_skin > 0);
+
+    let intrinsics = d405();
+    let config = Config {
+        state: StatePolicy::Given(crate::MouthState::Open),
+        ..Config::default()
+    };
+    let mut direct = crate::Estimator::<[crate::voxel::Voxel; 4096]>::new();
+    direct.begin(&config).unwrap();
+    for v in 0..480u16 {
+        let r = usize::from(v) * 848..(usize::from(v) + 1) * 848;
+        direct
+            .push_depth_row(&intrinsics, v, &depth[r.clone()], &mask[r.clone()])
+            .unwrap();
+    }
+    for v in 0..480usize {
+        let row = &ring[v * 848..(v + 1) * 848];
+        let mut u = 0;
+        while u < 848 {
+            if row[u] == 0 {
+                u += 1;
+                continue;
+            }
+            let start = u;
+            while u < 848 && row[u] != 0 {
+                u += 1;
+            }
+            let d = &depth[v * 848 + start..v * 848 + u];
+            direct
+                .push_skin_run(&intrinsics, v as u16, start as u16, d)
+                .unwrap();
+        }
+    }
+    assert!(direct.skin().offered() > 500);
+    let want = direct.finish();
+
+    let mut svc = Service::<[crate::voxel::Voxel; 4096]>::new(Identity {
+        board: "test",
+        firmware: FirmwareVersion {
+            major: 0,
+            minor: 0,
+            patch: 0,
+        },
+    });
+    let mut replies = Vec::new();
+    let configure = frame_of(&HostMsg::Configure { intrinsics, config });
+    svc.on_bytes(&configure, &mut |f: &[u8]| replies.push(f.to_vec()));
+    for f in &frames {
+        svc.on_bytes(f, &mut |f: &[u8]| replies.push(f.to_vec()));
+    }
+    let Some(last) = replies.last() else {
+        panic!("no reply")
+    };
+    let msg = feed_one(last).unwrap();
+    let DeviceMsg::Result { seq, outcome } = decode_device(&msg).unwrap() else {
+        panic!("not a result: {replies:?}")
+    };
+    assert_eq!(seq, 4);
+    assert_eq!(outcome, want);
+    assert_eq!(svc.estimator().skin().offered(), direct.skin().offered());
+
+    // Ring pixels belong to depth-row frames only.
+    svc.handle(&HostMsg::BeginFrame {
+        seq: 5,
+        kind: FrameKind::Points,
+        points: 0,
+    });
+    let reply = svc.handle(&HostMsg::SkinRowsChunk {
+        seq: 5,
+        chunk: 0,
+        rows: DepthRowData::from_bytes(&ROWS_EXAMPLE),
+    });
+    assert_eq!(
+        reply,
+        Some(DeviceMsg::OutOfSequence {
+            seq: 5,
+            fault: SequenceFault::WrongKind
+        })
+    );
 }

@@ -95,6 +95,8 @@ pub struct Plan {
     pub capacity: Option<usize>,
     /// Depth frame or cloud.
     pub prefer: Prefer,
+    /// Leave out the skin ring (`--no-skin`).
+    pub no_skin: bool,
 }
 
 fn mode_of(m: ModeArg) -> Mode {
@@ -146,6 +148,7 @@ impl Plan {
             anchor: args.anchor,
             capacity: args.capacity,
             prefer: args.prefer,
+            no_skin: args.no_skin,
         };
         for &v in &plan.voxels_mm {
             validate_config(&plan.kernel(Mode::Robust, v).config())
@@ -163,6 +166,7 @@ impl Plan {
             anchor: self.anchor,
             capacity: self.capacity,
             prefer: self.prefer,
+            no_skin: self.no_skin,
         }
     }
 
@@ -276,7 +280,8 @@ fn thread_cpu_us() -> Option<f64> {
 fn run_one(input: &crate::input::Input, config: &Config, plan: &Plan, truth: &Truth) -> Run {
     // The call holds no rayon join point, so this thread runs nothing else meanwhile.
     let cpu0 = thread_cpu_us();
-    let (result, timing) = run::estimate(input, config, plan.capacity);
+    let skin = (!plan.no_skin).then_some(crate::skin_ring::DEFAULT_RING);
+    let (result, timing) = run::estimate(input, config, plan.capacity, skin);
     let cpu_us = cpu0.zip(thread_cpu_us()).map(|(a, b)| b - a);
     let result = match result {
         Ok(e) => Ok(Fitted {

@@ -91,6 +91,9 @@ pub struct EvalArgs {
     /// For scene directories holding both, read the depth frame or the cloud.
     #[arg(long, value_enum, default_value_t = Prefer::Depth)]
     pub prefer: Prefer,
+    /// Depth frames: leave out the skin ring around the mouth mask (the lips alone).
+    #[arg(long)]
+    pub no_skin: bool,
     /// Write tables.md, results.csv, one summary CSV per table, error_vs_tilt.png and
     /// error_cdf.png into this directory (created if missing).
     #[arg(long, value_name = "DIR")]
