@@ -448,7 +448,7 @@ fn hash(key: [i16; 3]) -> usize {
 }
 
 /// Buckets of [`sort_by_key`]'s counting passes: an x or y key range (in voxels) up to this
-/// wide is bucketed; a wider one goes to the library sort.
+/// wide is bucketed; a wider one goes to [`heap_sort`].
 const SORT_BUCKETS: usize = 256;
 /// Rows (cells of one x and y) up to this long are insertion-sorted along z.
 const SORT_SHORT_ROW: usize = 32;
@@ -458,7 +458,7 @@ const SORT_SHORT_ROW: usize = 32;
 /// each slab a counting sort into y rows, an insertion sort of each row along z. On the M4F
 /// the library sort cost about 1,400 instructions per voxel (its 20-byte moves are `memmove`
 /// calls at opt-level "s"). A key range wider than [`SORT_BUCKETS`] or a row longer than
-/// [`SORT_SHORT_ROW`] falls back to the library sort for that part. Bounded: each counting
+/// [`SORT_SHORT_ROW`] falls back to a heapsort for that part ([`heap_sort`]). Bounded: each counting
 /// pass places every cell with at most one swap. Stack: 2 KiB (two bucket tables), in a frame
 /// of its own so that it never sits under the estimate's.
 #[inline(never)]
@@ -466,17 +466,17 @@ fn sort_by_key(cells: &mut [Voxel]) {
     let mut start = [0u32; SORT_BUCKETS];
     let mut end = [0u32; SORT_BUCKETS];
     if !bucket(cells, 0, &mut start, &mut end) {
-        cells.sort_unstable_by_key(Voxel::order_key);
+        heap_sort(cells);
         return;
     }
     for_each_run(cells, 0, |slab| {
         if !bucket(slab, 1, &mut start, &mut end) {
-            slab.sort_unstable_by_key(Voxel::order_key);
+            heap_sort(slab);
             return;
         }
         for_each_run(slab, 1, |row| {
             if row.len() > SORT_SHORT_ROW {
-                row.sort_unstable_by_key(Voxel::order_key);
+                heap_sort(row);
                 return;
             }
             for i in 1..row.len() {
@@ -488,6 +488,36 @@ fn sort_by_key(cells: &mut [Voxel]) {
             }
         });
     });
+}
+
+/// In-place heapsort by [`Voxel::order_key`], O(n log n) and bounded: [`sort_by_key`]'s
+/// fallback for clouds wider than a mouth. Not the library sort, which linked 3 KB of
+/// quicksort, heapsort and small-sort code into the firmware for this one rare case.
+fn heap_sort(cells: &mut [Voxel]) {
+    fn sift_down(cells: &mut [Voxel], mut root: usize, end: usize) {
+        loop {
+            let mut child = 2 * root + 1;
+            if child >= end {
+                return;
+            }
+            if child + 1 < end && cells[child].order_key() < cells[child + 1].order_key() {
+                child += 1;
+            }
+            if cells[root].order_key() >= cells[child].order_key() {
+                return;
+            }
+            cells.swap(root, child);
+            root = child;
+        }
+    }
+    let n = cells.len();
+    for root in (0..n / 2).rev() {
+        sift_down(cells, root, n);
+    }
+    for end in (1..n).rev() {
+        cells.swap(0, end);
+        sift_down(cells, 0, end);
+    }
 }
 
 /// Groups `cells` by `key[axis]`, ascending, in place (American flag sort), if the key range

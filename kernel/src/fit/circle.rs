@@ -618,11 +618,11 @@ where
                 // step that delivers much less was taken where the model is poor (a weakly
                 // held direction, such as a near circle's angle, moved far): small as its gain
                 // is, it says nothing about convergence, and the next step is damped more.
-                let mut predicted = 0.0f32;
-                for i in 0..N {
-                    let jts: f32 = (0..N).map(|j| cur.jtj[(i, j)] * s[j]).sum();
-                    predicted -= s[i] * (2.0 * cur.jtr[i] + jts);
-                }
+                // With `(JᵀJ + D) s = -Jᵀr` it is `-sᵀJᵀr + sᵀ D s` (D: the damping added to
+                // the diagonal), one pass over the parameters.
+                let predicted: f32 = (0..N)
+                    .map(|i| s[i] * ((a[(i, i)] - cur.jtj[(i, i)]) * s[i] - cur.jtr[i]))
+                    .sum();
                 let trusted = drop >= LM_TRUSTED_GAIN_RATIO * predicted;
                 params = x;
                 cur = ne;
