@@ -4,11 +4,11 @@ use std::time::Instant;
 
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::voxel::{Anchor, Voxel};
-use mouthpose_kernel::{Error, Estimate};
+use mouthpose_kernel::{Error, Estimate, Mode};
 
 use crate::commands::options::MAX_CAPACITY_CELLS;
 use crate::input::Input;
-use crate::skin_ring::{ring_mask, RingSpec};
+use crate::skin_ring::{ring_runs, RingSpec};
 
 /// Kernel time for one input, microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -47,7 +47,7 @@ pub fn min_bound(points: &[[f32; 3]]) -> [f32; 3] {
 
 /// Feeds `input` through `estimator` (which must have been `begin`-ed): a cloud's points, or a
 /// depth frame's masked pixels and then, with `skin`, the skin ring around the mask
-/// ([`crate::skin_ring`]; a cloud has none).
+/// ([`crate::skin_ring`]; a cloud has none, the paper mode takes none).
 pub fn feed(
     estimator: &mut Estimator<Vec<Voxel>>,
     input: &Input,
@@ -90,12 +90,15 @@ pub fn feed(
 }
 
 /// Feeds a depth frame's skin ring `spec` ([`crate::skin_ring`]) through `estimator`, after
-/// its masked pixels; nothing for a cloud.
+/// its masked pixels; nothing for a cloud, nor in the paper mode (which does not use it).
 pub fn feed_skin(
     estimator: &mut Estimator<Vec<Voxel>>,
     input: &Input,
     spec: RingSpec,
 ) -> Result<(), Error> {
+    if estimator.config().mode == Mode::Paper {
+        return Ok(());
+    }
     let Input::Depth {
         depth,
         mask,
@@ -105,19 +108,15 @@ pub fn feed_skin(
         return Ok(());
     };
     let w = depth.width as usize;
-    let ring = ring_mask(depth, mask, intrinsics, spec);
-    let mut fed = Ok(());
-    masked_runs(&ring, w, |v, u0, u1| {
-        if fed.is_ok() {
-            fed = estimator.push_skin_run(
-                intrinsics,
-                v as u16,
-                u0 as u16,
-                &depth.data[v * w + u0..v * w + u1],
-            );
-        }
-    });
-    fed
+    for (v, u0, u1) in ring_runs(depth, mask, intrinsics, spec) {
+        estimator.push_skin_run(
+            intrinsics,
+            v as u16,
+            u0 as u16,
+            &depth.data[v * w + u0..v * w + u1],
+        )?;
+    }
+    Ok(())
 }
 
 /// Calls `run(row, u_start, u_end)` for every run of consecutive nonzero mask bytes of a

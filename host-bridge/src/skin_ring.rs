@@ -4,9 +4,10 @@
 //! The ring is the set of unmasked pixels whose Euclidean distance (in pixels) to the nearest
 //! masked pixel lies in `(inner, outer]`, the two radii converted from millimetres at the
 //! masked pixels' median depth (`r_px = r_mm * fx / z`). Exact distances, computed in the mask's
-//! bounding box grown by the outer radius only: per row the distance to the nearest masked
-//! pixel of that row (two sweeps), then per pixel the minimum over the rows within the outer
-//! radius. A 70 x 30 px mouth at 300 mm (outer radius 14 px) costs about 0.1 ms.
+//! bounding box grown by the outer radius only, in O(pixels of the box) and row-major passes
+//! only: per pixel the distance along its column to the nearest masked pixel (a sweep down and
+//! one up), then per output row the lower envelope of the columns' parabolas (Felzenszwalb and
+//! Huttenlocher's distance transform).
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -42,18 +43,38 @@ pub fn ring_mask(
     intrinsics: &Intrinsics,
     spec: RingSpec,
 ) -> Vec<u8> {
+    let w = mask.width as usize;
+    let mut ring = vec![0u8; w * mask.height as usize];
+    for (v, a, b) in ring_runs(depth, mask, intrinsics, spec) {
+        ring[v * w + a..v * w + b].fill(1);
+    }
+    ring
+}
+
+/// The ring as runs `(row, start, end)` of pixels `start..end`, row by row (what
+/// [`ring_mask`] marks, without a frame-sized buffer).
+pub fn ring_runs(
+    depth: &DepthImage,
+    mask: &MaskImage,
+    intrinsics: &Intrinsics,
+    spec: RingSpec,
+) -> Vec<(usize, usize, usize)> {
     let (w, h) = (mask.width as usize, mask.height as usize);
-    let mut ring = vec![0u8; w * h];
+    let mut ring = Vec::new();
     if depth.data.len() != w * h || mask.data.len() != w * h || w == 0 || h == 0 {
         return ring;
     }
-    let mut masked_depths: Vec<u16> = mask
-        .data
-        .iter()
-        .zip(&depth.data)
-        .filter(|(m, d)| **m != 0 && **d != 0)
-        .map(|(_, d)| *d)
-        .collect();
+    // The masked pixels' depths and bounding box, from the mask's runs (zero bytes skipped 16
+    // at a time, as the kernel is fed).
+    let mut masked_depths: Vec<u16> = Vec::new();
+    let (mut u_min, mut u_max, mut v_min, mut v_max) = (w, 0, h, 0);
+    crate::run::masked_runs(&mask.data, w, |v, a, b| {
+        u_min = u_min.min(a);
+        u_max = u_max.max(b - 1);
+        v_min = v_min.min(v);
+        v_max = v_max.max(v);
+        masked_depths.extend(depth.data[v * w + a..v * w + b].iter().filter(|d| **d != 0));
+    });
     if masked_depths.is_empty() {
         return ring;
     }
@@ -67,57 +88,105 @@ pub fn ring_mask(
     let outer = (spec.outer_mm * px_per_mm).max(inner + 1.0);
     let reach = outer.ceil() as usize;
     // The mask's bounding box, grown by the outer radius.
-    let (mut u_min, mut u_max, mut v_min, mut v_max) = (w, 0, h, 0);
-    for (i, _) in mask.data.iter().enumerate().filter(|(_, m)| **m != 0) {
-        let (u, v) = (i % w, i / w);
-        u_min = u_min.min(u);
-        u_max = u_max.max(u);
-        v_min = v_min.min(v);
-        v_max = v_max.max(v);
-    }
     let (u0, u1) = (u_min.saturating_sub(reach), (u_max + reach).min(w - 1));
     let (v0, v1) = (v_min.saturating_sub(reach), (v_max + reach).min(h - 1));
-    let bw = u1 - u0 + 1;
-    // Per row of the box: distance along the row to the nearest masked pixel (capped).
-    let far = reach + 1;
-    let mut row_dist = vec![far; bw * (v1 - v0 + 1)];
-    for v in v0..=v1 {
-        let out = &mut row_dist[(v - v0) * bw..(v - v0 + 1) * bw];
-        let row = &mask.data[v * w + u0..v * w + u1 + 1];
-        let mut d = far;
-        for (o, &m) in out.iter_mut().zip(row) {
-            d = if m != 0 { 0 } else { (d + 1).min(far) };
-            *o = d;
-        }
-        let mut d = far;
-        for (o, &m) in out.iter_mut().zip(row).rev() {
-            d = if m != 0 { 0 } else { (d + 1).min(far) };
-            *o = (*o).min(d);
+    let (bw, bh) = (u1 - u0 + 1, v1 - v0 + 1);
+    // Per pixel of the box: the distance along its column to the nearest masked pixel (capped
+    // at `far`), in two row-major sweeps (down, then up).
+    let far = (reach + 1) as u32;
+    let mut col_dist = vec![far; bw * bh];
+    for r in 0..bh {
+        let row = &mask.data[(v0 + r) * w + u0..(v0 + r) * w + u1 + 1];
+        let (above, here) = col_dist.split_at_mut(r * bw);
+        let above = above.get(above.len().saturating_sub(bw)..).unwrap_or(&[]);
+        for (u, (o, &m)) in here[..bw].iter_mut().zip(row).enumerate() {
+            *o = if m != 0 {
+                0
+            } else {
+                above.get(u).map_or(far, |a| (a + 1).min(far))
+            };
         }
     }
+    for r in (0..bh.saturating_sub(1)).rev() {
+        let (here, below) = col_dist.split_at_mut((r + 1) * bw);
+        let here = &mut here[r * bw..];
+        for (o, b) in here.iter_mut().zip(&below[..bw]) {
+            *o = (*o).min(b + 1);
+        }
+    }
+    // Per output row: the exact squared distance, the minimum over the columns of (column
+    // offset² + column distance²), by the lower envelope of parabolas (Felzenszwalb and
+    // Huttenlocher): O(columns) per row.
     let (inner2, outer2) = (inner * inner, outer * outer);
     let step = usize::from(spec.row_step.max(1));
-    for v in (v0..=v1).filter(|v| v % step == 0) {
-        let (r0, r1) = (v.saturating_sub(reach).max(v0), (v + reach).min(v1));
-        for u in u0..=u1 {
-            let i = v * w + u;
-            if mask.data[i] != 0 || depth.data[i] == 0 {
-                continue;
-            }
-            let mut best = f32::INFINITY;
-            for r in r0..=r1 {
-                let du = row_dist[(r - v0) * bw + (u - u0)];
-                if du < far {
-                    let dv = r.abs_diff(v) as f32;
-                    best = best.min(dv * dv + (du * du) as f32);
+    // Columns with no masked pixel within reach lie beyond the ring: a large finite value.
+    let beyond = 4.0 * (far * far) as f32 + 4.0 * (bw * bw) as f32;
+    let (mut f, mut d) = (vec![0.0f32; bw], vec![0.0f32; bw]);
+    let (mut hull, mut bounds) = (vec![0usize; bw], vec![0.0f32; bw + 1]);
+    for r in (0..bh).filter(|r| (v0 + r) % step == 0) {
+        let cd = &col_dist[r * bw..(r + 1) * bw];
+        for (fu, &c) in f.iter_mut().zip(cd) {
+            *fu = if c < far { (c * c) as f32 } else { beyond };
+        }
+        lower_envelope(&f, &mut d, &mut hull, &mut bounds);
+        let i0 = (v0 + r) * w + u0;
+        let (mrow, drow) = (&mask.data[i0..i0 + bw], &depth.data[i0..i0 + bw]);
+        let mut start = None;
+        for (u, &d2) in d.iter().enumerate() {
+            let inside = d2 > inner2 && d2 <= outer2 && mrow[u] == 0 && drow[u] != 0;
+            match (inside, start) {
+                (true, None) => start = Some(u),
+                (false, Some(a)) => {
+                    ring.push((v0 + r, u0 + a, u0 + u));
+                    start = None;
                 }
+                _ => {}
             }
-            if best > inner2 && best <= outer2 {
-                ring[i] = 1;
-            }
+        }
+        if let Some(a) = start {
+            ring.push((v0 + r, u0 + a, u0 + bw));
         }
     }
     ring
+}
+
+/// `d[q] = min over p of ((q - p)² + f[p])`, exactly, in O(n) (the lower envelope of the
+/// parabolas rooted at each `p`; Felzenszwalb and Huttenlocher, "Distance transforms of
+/// sampled functions", 2012). `hull` and `bounds` are work space of `f.len()` and
+/// `f.len() + 1`.
+fn lower_envelope(f: &[f32], d: &mut [f32], hull: &mut [usize], bounds: &mut [f32]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let sq = |q: usize| (q * q) as f32;
+    let mut k = 0;
+    hull[0] = 0;
+    bounds[0] = f32::NEG_INFINITY;
+    bounds[1] = f32::INFINITY;
+    for q in 1..n {
+        // Drop the parabolas the new one hides; `bounds[0]` is -inf, so `k` stops at 0.
+        let s = loop {
+            let p = hull[k];
+            let s = ((f[q] + sq(q)) - (f[p] + sq(p))) / (2.0 * (q - p) as f32);
+            if s > bounds[k] {
+                break s;
+            }
+            k -= 1;
+        };
+        k += 1;
+        hull[k] = q;
+        bounds[k] = s;
+        bounds[k + 1] = f32::INFINITY;
+    }
+    let mut k = 0;
+    for (q, dq) in d.iter_mut().enumerate() {
+        while bounds[k + 1] < q as f32 {
+            k += 1;
+        }
+        let p = hull[k];
+        *dq = sq(q.abs_diff(p)) + f[p];
+    }
 }
 
 #[cfg(test)]
@@ -199,6 +268,47 @@ mod tests {
         assert!(ring_mask(&depth, &empty, &k, DEFAULT_RING)
             .iter()
             .all(|r| *r == 0));
+    }
+
+    /// An irregular mask (an ellipse with a notch, two blobs): the same band as brute force.
+    #[test]
+    fn an_irregular_mask_gets_the_exact_band() {
+        let (w, h) = (90u32, 70u32);
+        let k = intrinsics(w as u16, h as u16);
+        let depth = DepthImage {
+            width: w,
+            height: h,
+            data: vec![2000; (w * h) as usize],
+        };
+        let inside = |u: u32, v: u32| {
+            let (x, y) = (u as f32 - 40.0, v as f32 - 35.0);
+            let ellipse = (x / 18.0).powi(2) + (y / 7.0).powi(2) <= 1.0 && !(x > 5.0 && y < 0.0);
+            let blob = (u as f32 - 75.0).powi(2) + (v as f32 - 20.0).powi(2) <= 9.0;
+            ellipse || blob
+        };
+        let mask = MaskImage {
+            width: w,
+            height: h,
+            data: (0..w * h).map(|i| u8::from(inside(i % w, i / w))).collect(),
+        };
+        let spec = RingSpec {
+            row_step: 1,
+            ..DEFAULT_RING
+        };
+        let ring = ring_mask(&depth, &mask, &k, spec);
+        let masked: Vec<(f32, f32)> = (0..w * h)
+            .filter(|i| mask.data[*i as usize] != 0)
+            .map(|i| ((i % w) as f32, (i / w) as f32))
+            .collect();
+        for (i, (&r, &m)) in ring.iter().zip(&mask.data).enumerate() {
+            let (u, v) = ((i as u32 % w) as f32, (i as u32 / w) as f32);
+            let d2 = masked
+                .iter()
+                .map(|(mu, mv)| (u - mu).powi(2) + (v - mv).powi(2))
+                .fold(f32::INFINITY, f32::min);
+            let want = m == 0 && d2 > 25.0 && d2 <= 400.0;
+            assert_eq!(r != 0, want, "({u}, {v}): d2 {d2}");
+        }
     }
 
     /// A mask touching the frame's edges: the ring stops at them.

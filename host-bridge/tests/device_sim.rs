@@ -246,12 +246,14 @@ fn depth_frames_on_the_device_equal_fit() {
                 per < 2.0,
                 "depth rows are the compact form: {per} B per pixel"
             );
-            // The skin ring goes along unless left out.
+            // The skin ring goes along unless left out (or unused: the paper mode).
             let ring = g["link"]["skin_pixels"].as_u64().expect("skin_pixels");
+            let none = options.contains(&"--no-skin") || options.contains(&"paper");
             assert_eq!(
                 ring == 0,
-                options.contains(&"--no-skin"),
-                "{ring} ring pixels"
+                none,
+                "{ring} ring pixels: {} {options:?}",
+                g["input"]
             );
             // Depth rows reach the same estimator bit for bit: everything but the clock agrees.
             assert_eq!(

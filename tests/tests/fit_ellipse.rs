@@ -16,7 +16,7 @@ use mouthpose_tests::gen::{
 use mouthpose_tests::tolerance::{
     self, ALGEBRAIC_EXACT_REL, CONIC_ROUND_TRIP_MM, CONIC_ROUND_TRIP_RAD, ELLIPSE_FOOT_REL,
     ELLIPSE_WELL_POSED_NOISE_REL, FIT2D_PARAM_FLOOR, FIT2D_RESIDUAL_MM, FIT2D_RMS_REL,
-    FIT2D_STEP_GAIN_REL,
+    FIT2D_STEP_GAIN_REL, FIT2D_VALLEY_GAIN_REL, FIT2D_VALLEY_RATIO,
 };
 use proptest::prelude::*;
 
@@ -84,6 +84,27 @@ fn differences(a: &Ellipse, b: &Ellipse) -> [f64; 5] {
     ]
 }
 
+/// Whether the kernel's ellipse `e` lies in a valley of the cost that runs away from it: an
+/// `f64` Levenberg-Marquardt started at `e` finds no minimum, or one with more than
+/// [`FIT2D_VALLEY_RATIO`] times its semi-major axis (a short flat arc that does not fix the
+/// ellipse's size).
+fn in_a_valley(pts: &[[f64; 2]], e: &Ellipse) -> bool {
+    match refe::refine_from(pts, e) {
+        Ok(m) => m.semi_major_mm > FIT2D_VALLEY_RATIO * e.semi_major_mm,
+        Err(_) => true,
+    }
+}
+
+/// The relative cost gain a step may still find from the kernel's ellipse `e`:
+/// [`FIT2D_STEP_GAIN_REL`], or [`FIT2D_VALLEY_GAIN_REL`] in a valley ([`in_a_valley`]).
+fn step_gain_tolerance(pts: &[[f64; 2]], e: &Ellipse) -> f64 {
+    if in_a_valley(pts, e) {
+        FIT2D_VALLEY_GAIN_REL
+    } else {
+        FIT2D_STEP_GAIN_REL
+    }
+}
+
 fn kernel_fit(pts: &[[f32; 2]]) -> Result<(Ellipse2, f32), Error> {
     let start = fit_direct(pts.iter().copied())?;
     refine_geometric(pts.iter().copied(), start, MAX_ITER)
@@ -137,8 +158,10 @@ proptest! {
     /// towards an ever larger ellipse (a parabola in the limit, no minimum at a finite one; the
     /// sixth session found such an arc where an `f64` LM from the kernel's ellipse ran to
     /// semi-axes of 60 km), or to a minimum several times larger than the arc, and the kernel
-    /// stops on the valley's floor 0.1-2 % above its end. Well-posed arcs are held to the
-    /// global optimum by `refined_ellipse_matches_reference`.
+    /// stops on the valley's floor 0.1-2 % above its end. There ([`in_a_valley`]) a step may
+    /// keep [`FIT2D_VALLEY_GAIN_REL`] (the f32 normal equations lose the valley's direction
+    /// first). Well-posed arcs are held to the global
+    /// optimum by `refined_ellipse_matches_reference`.
     #[test]
     fn refined_ellipse_is_stationary(a in arc()) {
         let pts = all_to_f64(&a.points);
@@ -148,7 +171,8 @@ proptest! {
         // An exact fit's residuals are f32 rounding: relative gains of them mean nothing.
         let floor = pts.len() as f64 * residual_slack(ke.semi_major_mm).powi(2);
         let gain = refe::best_step_gain(&pts, &ke);
-        prop_assert!(gain * k_cost <= FIT2D_STEP_GAIN_REL * k_cost + floor, "a step from the kernel's ellipse gains {:e} of the cost {:e}; kernel {:?}", gain, k_cost, ke);
+        let rel = step_gain_tolerance(&pts, &ke);
+        prop_assert!(gain * k_cost <= rel * k_cost + floor, "a step from the kernel's ellipse gains {:e} of the cost {:e} (allowed {:e}); kernel {:?}", gain, k_cost, rel, ke);
     }
 
     /// The paper's conic fit, when it returns an ellipse, refines to the same optimum.
@@ -330,4 +354,59 @@ proptest! {
             prop_assert!(rms <= ALGEBRAIC_EXACT_REL * e.semi_major_mm + FIT2D_RESIDUAL_MM, "{}: rms {:e}", name, rms);
         }
     }
+}
+
+/// A short flat arc (36 points over 7 mm, 0.37 mm noise; found by the property test) whose
+/// geometric fit runs along a valley to a 65 mm ellipse: the kernel stops there, where its f32
+/// normal equations find no descent, with 0.15 % of the cost left to an f64 step. It is in a
+/// valley, inside that tolerance, and far outside the ordinary one.
+#[test]
+fn a_valley_arc_stops_within_the_valley_tolerance() {
+    let pts: Vec<[f32; 2]> = vec![
+        [-40.78379, -85.32389],
+        [-41.301712, -85.36257],
+        [-42.242622, -86.06599],
+        [-42.864075, -86.45824],
+        [-43.012936, -86.53016],
+        [-43.90653, -87.06248],
+        [-44.276623, -87.819214],
+        [-44.852028, -88.195595],
+        [-45.287296, -88.78155],
+        [-45.796944, -88.572136],
+        [-46.468952, -88.418495],
+        [-46.335526, -89.661606],
+        [-47.040596, -89.23053],
+        [-47.496502, -89.72066],
+        [-48.485786, -89.712494],
+        [-47.571613, -90.35423],
+        [-47.25579, -90.52994],
+        [-47.447937, -90.63774],
+        [-48.05059, -91.29387],
+        [-47.48404, -91.56221],
+        [-46.876904, -91.17394],
+        [-46.675365, -91.170166],
+        [-46.286102, -91.28653],
+        [-45.869125, -91.7964],
+        [-45.438637, -90.400925],
+        [-44.526985, -91.692444],
+        [-44.41844, -91.392715],
+        [-43.278976, -91.23876],
+        [-42.919807, -91.0754],
+        [-42.024426, -90.83487],
+        [-41.266403, -90.46268],
+        [-41.003365, -91.18148],
+        [-40.03754, -90.98147],
+        [-39.47077, -90.240776],
+        [-38.63032, -90.30662],
+        [-37.745014, -90.50192],
+    ];
+    let p64 = all_to_f64(&pts);
+    let (k, _) = kernel_fit(&pts).unwrap();
+    let ke = to_ref(k);
+    assert!(in_a_valley(&p64, &ke), "{ke:?}");
+    let gain = refe::best_step_gain(&p64, &ke);
+    assert!(
+        gain > FIT2D_STEP_GAIN_REL && gain < FIT2D_VALLEY_GAIN_REL,
+        "gain {gain:e}"
+    );
 }

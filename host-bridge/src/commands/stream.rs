@@ -414,7 +414,10 @@ fn stream_one<T: link::Transport>(
             link.configure(*intrinsics, run::resolve_anchor(config, input))?;
             let width = u16::try_from(depth.width)
                 .map_err(|_| LinkError::Encode(mouthpose_kernel::wire::WireError::ImageShape))?;
-            let ring = skin.map(|spec| crate::skin_ring::ring_mask(depth, mask, intrinsics, spec));
+            // The paper mode does not use the ring: not sent.
+            let ring = skin
+                .filter(|_| config.mode == mouthpose_kernel::Mode::Robust)
+                .map(|spec| crate::skin_ring::ring_mask(depth, mask, intrinsics, spec));
             link.frame(
                 name,
                 FrameData::DepthRows {

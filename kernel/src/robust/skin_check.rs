@@ -24,8 +24,8 @@ use crate::pose::Pose;
 use crate::skin::SkinRing;
 
 /// Disagreement between the lips' normal and the skin plane's beyond which the skin's is
-/// taken: 10°, as the cosine of the angle between the two unit normals. Not tuned: 8° and 15°
-/// gave the same means within 0.1-0.3° on the development scenes.
+/// taken: 10°, as the cosine of the angle between the two unit normals. Not tuned: in the
+/// first prototype (numpy, the same sets) 8° and 15° gave the same means within 0.1-0.3°.
 const MIN_AGREEMENT_COS: f32 = 0.984_81;
 
 /// A ring whose RMS distance from its plane is below this is a clean surface, mm (the skin's
