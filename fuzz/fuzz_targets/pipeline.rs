@@ -18,6 +18,7 @@
 use libfuzzer_sys::fuzz_target;
 use mouthpose_fuzz::check::assert_estimate;
 use mouthpose_fuzz::input::{cloud, depth_ramp, Item, PipelineInput, PointIn};
+use mouthpose_kernel::camera::Intrinsics;
 use mouthpose_kernel::error::ConfigError;
 use mouthpose_kernel::pipeline::{validate_config, Estimator};
 use mouthpose_kernel::state::{StatePolicy, StateSource};
@@ -70,16 +71,8 @@ fuzz_target!(|input: PipelineInput| {
             } => {
                 let d = depth_ramp(depth, slope, usize::from(len));
                 let r = est.push_depth_run(&k, row, u_start, &d);
-                let fits = row < k.height && usize::from(u_start) + d.len() <= usize::from(k.width);
-                match (k_ok, fits) {
-                    (Err(e), _) => assert_eq!(r, Err(Error::InvalidConfig(e))),
-                    (Ok(()), false) => {
-                        assert_eq!(r, Err(Error::InvalidConfig(ConfigError::RowShape)))
-                    }
-                    (Ok(()), true) => {
-                        assert_eq!(r, Ok(()));
-                        pushed += u32::from(len);
-                    }
+                if check_run(r, k_ok, &k, row, u_start, d.len()) {
+                    pushed += u32::from(len);
                 }
             }
             Item::SkinRun {
@@ -89,16 +82,10 @@ fuzz_target!(|input: PipelineInput| {
                 depth,
                 slope,
             } => {
+                // Ring pixels are not input: nothing counted.
                 let d = depth_ramp(depth, slope, usize::from(len));
                 let r = est.push_skin_run(&k, row, u_start, &d);
-                let fits = row < k.height && usize::from(u_start) + d.len() <= usize::from(k.width);
-                match (k_ok, fits) {
-                    (Err(e), _) => assert_eq!(r, Err(Error::InvalidConfig(e))),
-                    (Ok(()), false) => {
-                        assert_eq!(r, Err(Error::InvalidConfig(ConfigError::RowShape)))
-                    }
-                    (Ok(()), true) => assert_eq!(r, Ok(())),
-                }
+                check_run(r, k_ok, &k, row, u_start, d.len());
             }
             Item::Row {
                 row,
@@ -155,3 +142,22 @@ fuzz_target!(|input: PipelineInput| {
         ),
     }
 });
+
+/// A run push's outcome: refused exactly when the intrinsics are invalid (with their error) or
+/// the run does not fit the image (`RowShape`), accepted otherwise; returns whether it was.
+fn check_run(
+    r: Result<(), Error>,
+    k_ok: Result<(), ConfigError>,
+    k: &Intrinsics,
+    row: u16,
+    u_start: u16,
+    len: usize,
+) -> bool {
+    let fits = row < k.height && usize::from(u_start) + len <= usize::from(k.width);
+    match (k_ok, fits) {
+        (Err(e), _) => assert_eq!(r, Err(Error::InvalidConfig(e))),
+        (Ok(()), false) => assert_eq!(r, Err(Error::InvalidConfig(ConfigError::RowShape))),
+        (Ok(()), true) => assert_eq!(r, Ok(())),
+    }
+    k_ok.is_ok() && fits
+}

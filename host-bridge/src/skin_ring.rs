@@ -193,113 +193,49 @@ fn lower_envelope(f: &[f32], d: &mut [f32], hull: &mut [usize], bounds: &mut [f3
 mod tests {
     use super::*;
 
-    fn intrinsics(w: u16, h: u16) -> Intrinsics {
-        Intrinsics {
-            width: w,
-            height: h,
+    /// A flat frame `w` x `h` at 200 mm (fx = 400 px: 2 px per mm, so the default ring is the
+    /// band 5-20 px from the mask) whose mask holds the pixels `inside` accepts.
+    fn flat_frame(
+        w: u32,
+        h: u32,
+        inside: impl Fn(u32, u32) -> bool,
+    ) -> (Intrinsics, DepthImage, MaskImage) {
+        let k = Intrinsics {
+            width: w as u16,
+            height: h as u16,
             fx_px: 400.0,
             fy_px: 400.0,
-            ppx_px: f32::from(w) / 2.0,
-            ppy_px: f32::from(h) / 2.0,
+            ppx_px: w as f32 / 2.0,
+            ppy_px: h as f32 / 2.0,
             depth_unit_mm: 0.1,
-        }
-    }
-
-    /// A square mask on a flat frame at 200 mm: 2 px per mm, so 2.5-10 mm is 5-20 px. Every
-    /// ring pixel's distance to the mask is checked against a brute-force distance.
-    #[test]
-    fn the_ring_is_the_band_of_distances_around_the_mask() {
-        let (w, h) = (120u32, 100u32);
-        let k = intrinsics(w as u16, h as u16);
+        };
         let depth = DepthImage {
             width: w,
             height: h,
             data: vec![2000; (w * h) as usize],
-        };
-        let mut mask = MaskImage {
-            width: w,
-            height: h,
-            data: vec![0; (w * h) as usize],
-        };
-        let inside = |u: u32, v: u32| (50..70).contains(&u) && (40..52).contains(&v);
-        for v in 0..h {
-            for u in 0..w {
-                if inside(u, v) {
-                    mask.data[(v * w + u) as usize] = 255;
-                }
-            }
-        }
-        let every_row = RingSpec {
-            row_step: 1,
-            ..DEFAULT_RING
-        };
-        let ring = ring_mask(&depth, &mask, &k, every_row);
-        let mut n = 0;
-        for v in 0..h {
-            for u in 0..w {
-                let mut d2 = f32::INFINITY;
-                for (mv, mu) in (40..52).flat_map(|mv| (50..70).map(move |mu| (mv, mu))) {
-                    let (du, dv) = (u as f32 - mu as f32, v as f32 - mv as f32);
-                    d2 = d2.min(du * du + dv * dv);
-                }
-                let want = !inside(u, v) && d2 > 25.0 && d2 <= 400.0;
-                assert_eq!(ring[(v * w + u) as usize] != 0, want, "({u}, {v}): d2 {d2}");
-                n += usize::from(want);
-            }
-        }
-        assert!(n > 1000, "{n}");
-        // Every other row: the same pixels on the even rows, none on the odd ones.
-        let halved = ring_mask(&depth, &mask, &k, DEFAULT_RING);
-        for (i, (&a, &b)) in ring.iter().zip(&halved).enumerate() {
-            let even = (i / w as usize) % 2 == 0;
-            assert_eq!(b, if even { a } else { 0 }, "pixel {i}");
-        }
-        // No depth, no ring pixel; an empty mask, no ring.
-        let mut holes = depth.clone();
-        holes.data[(30 * w + 60) as usize] = 0;
-        assert_eq!(
-            ring_mask(&holes, &mask, &k, DEFAULT_RING)[(30 * w + 60) as usize],
-            0
-        );
-        let empty = MaskImage {
-            data: vec![0; (w * h) as usize],
-            ..mask.clone()
-        };
-        assert!(ring_mask(&depth, &empty, &k, DEFAULT_RING)
-            .iter()
-            .all(|r| *r == 0));
-    }
-
-    /// An irregular mask (an ellipse with a notch, two blobs): the same band as brute force.
-    #[test]
-    fn an_irregular_mask_gets_the_exact_band() {
-        let (w, h) = (90u32, 70u32);
-        let k = intrinsics(w as u16, h as u16);
-        let depth = DepthImage {
-            width: w,
-            height: h,
-            data: vec![2000; (w * h) as usize],
-        };
-        let inside = |u: u32, v: u32| {
-            let (x, y) = (u as f32 - 40.0, v as f32 - 35.0);
-            let ellipse = (x / 18.0).powi(2) + (y / 7.0).powi(2) <= 1.0 && !(x > 5.0 && y < 0.0);
-            let blob = (u as f32 - 75.0).powi(2) + (v as f32 - 20.0).powi(2) <= 9.0;
-            ellipse || blob
         };
         let mask = MaskImage {
             width: w,
             height: h,
             data: (0..w * h).map(|i| u8::from(inside(i % w, i / w))).collect(),
         };
-        let spec = RingSpec {
-            row_step: 1,
-            ..DEFAULT_RING
-        };
-        let ring = ring_mask(&depth, &mask, &k, spec);
-        let masked: Vec<(f32, f32)> = (0..w * h)
+        (k, depth, mask)
+    }
+
+    const EVERY_ROW: RingSpec = RingSpec {
+        row_step: 1,
+        ..DEFAULT_RING
+    };
+
+    /// Checks every pixel of `ring` against a brute-force distance to the mask: in the ring
+    /// exactly when unmasked and 5 px < distance <= 20 px. Returns the ring's size.
+    fn assert_exact_band(mask: &MaskImage, ring: &[u8]) -> usize {
+        let w = mask.width;
+        let masked: Vec<(f32, f32)> = (0..mask.data.len() as u32)
             .filter(|i| mask.data[*i as usize] != 0)
             .map(|i| ((i % w) as f32, (i / w) as f32))
             .collect();
+        let mut n = 0;
         for (i, (&r, &m)) in ring.iter().zip(&mask.data).enumerate() {
             let (u, v) = ((i as u32 % w) as f32, (i as u32 / w) as f32);
             let d2 = masked
@@ -308,26 +244,64 @@ mod tests {
                 .fold(f32::INFINITY, f32::min);
             let want = m == 0 && d2 > 25.0 && d2 <= 400.0;
             assert_eq!(r != 0, want, "({u}, {v}): d2 {d2}");
+            n += usize::from(want);
         }
+        n
+    }
+
+    /// A rectangular mask: the exact band; every other row with the default spec; no ring
+    /// pixel without depth; no ring without a mask.
+    #[test]
+    fn the_ring_is_the_band_of_distances_around_the_mask() {
+        let (w, h) = (120u32, 100u32);
+        let (k, depth, mask) =
+            flat_frame(w, h, |u, v| (50..70).contains(&u) && (40..52).contains(&v));
+        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        let n = assert_exact_band(&mask, &ring);
+        assert!(n > 1000, "{n}");
+        // Every other row: the same pixels on the even rows, none on the odd ones.
+        let halved = ring_mask(&depth, &mask, &k, DEFAULT_RING);
+        for (i, (&a, &b)) in ring.iter().zip(&halved).enumerate() {
+            let even = (i / w as usize) % 2 == 0;
+            assert_eq!(b, if even { a } else { 0 }, "pixel {i}");
+        }
+        // The runs are the mask's.
+        let mut from_runs = vec![0u8; ring.len()];
+        for (v, a, b) in ring_runs(&depth, &mask, &k, EVERY_ROW) {
+            from_runs[v * w as usize + a..v * w as usize + b].fill(1);
+        }
+        assert_eq!(from_runs, ring);
+        let mut holes = depth.clone();
+        holes.data[(30 * w + 60) as usize] = 0;
+        assert_eq!(
+            ring_mask(&holes, &mask, &k, EVERY_ROW)[(30 * w + 60) as usize],
+            0
+        );
+        let (_, _, empty) = flat_frame(w, h, |_, _| false);
+        assert!(ring_mask(&depth, &empty, &k, DEFAULT_RING)
+            .iter()
+            .all(|r| *r == 0));
+    }
+
+    /// An irregular mask (an ellipse with a notch, and a small blob): the exact band.
+    #[test]
+    fn an_irregular_mask_gets_the_exact_band() {
+        let (k, depth, mask) = flat_frame(90, 70, |u, v| {
+            let (x, y) = (u as f32 - 40.0, v as f32 - 35.0);
+            let ellipse = (x / 18.0).powi(2) + (y / 7.0).powi(2) <= 1.0 && !(x > 5.0 && y < 0.0);
+            let blob = (u as f32 - 75.0).powi(2) + (v as f32 - 20.0).powi(2) <= 9.0;
+            ellipse || blob
+        });
+        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        assert!(assert_exact_band(&mask, &ring) > 1000);
     }
 
     /// A mask touching the frame's edges: the ring stops at them.
     #[test]
     fn a_mask_at_the_frame_edge_is_fine() {
         let (w, h) = (40u32, 30u32);
-        let k = intrinsics(w as u16, h as u16);
-        let depth = DepthImage {
-            width: w,
-            height: h,
-            data: vec![2000; (w * h) as usize],
-        };
-        let mut mask = MaskImage {
-            width: w,
-            height: h,
-            data: vec![0; (w * h) as usize],
-        };
-        mask.data[0] = 1;
-        mask.data[(w * h - 1) as usize] = 1;
+        let (k, depth, mask) =
+            flat_frame(w, h, |u, v| (u, v) == (0, 0) || (u, v) == (w - 1, h - 1));
         let ring = ring_mask(&depth, &mask, &k, DEFAULT_RING);
         assert_eq!(ring.len(), (w * h) as usize);
         assert!(ring[(6 * w) as usize] != 0 && ring[0] == 0 && ring[(7 * w) as usize] == 0);
