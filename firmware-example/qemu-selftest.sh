@@ -13,7 +13,7 @@
 #   fault     a deliberate bus fault ends in the HardFault handler: its log line, exit 1
 #   panic     a deliberate panic is logged and exits 1
 #   hello     `serve` answers the protocol's Hello with Info through USART1 and QEMU's pty
-#             (docs/PROTOCOL.md's exact bytes: protocol 1, firmware 0.1.0, stm32f405, 4096 cells)
+#             (docs/PROTOCOL.md's exact bytes: protocol 2, firmware 0.1.0, stm32f405, 4096 cells)
 # The last line is "N passed, M failed"; the exit status is non-zero if any check failed.
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -120,8 +120,8 @@ check_panic() {
 # pty about a second later, so the host opens it, waits, and then speaks first (and says Hello
 # again if the first one got no answer). Hello -> Info rather than Ping -> Pong: a Pong frame is
 # the same bytes as its Ping, so an echo would pass a Ping check.
-HELLO='\x01\x06\x01\x69\x22\xde\x36\x00'
-INFO_HEX="01 02 01 02 01 16 09 73 74 6d 33 32 66 34 30 35 80 20 80 08 40 c0 07 b1 03 26 66 00"
+HELLO='\x01\x06\x02\xd3\x73\xd7\xaf\x00'
+INFO_HEX="01 02 02 02 01 16 09 73 74 6d 33 32 66 34 30 35 80 20 80 08 40 c0 07 52 81 38 1d 00"
 check_hello() {
     local pty_file=$log_dir/pty got="" pid i attempt want_len
     want_len=$(echo "$INFO_HEX" | wc -w)
