@@ -147,11 +147,11 @@ pub const FIT2D_STEP_GAIN_REL: f64 = 5e-4;
 /// A kernel ellipse lies in a valley of the cost when an `f64` Levenberg-Marquardt started at
 /// it finds no minimum, or one with more than this many times its semi-major axis: a short flat
 /// arc whose fit runs towards ever larger ellipses, where the kernel's f32 normal equations lose
-/// the descent direction before an f64 step does. Over 120,000 random arcs of the sixth session
-/// about one in 40,000 ended in one.
+/// the descent direction before an f64 step does. Over about 160,000 random arcs of the sixth
+/// session two ended in one with more left than [`FIT2D_STEP_GAIN_REL`].
 pub const FIT2D_VALLEY_RATIO: f64 = 2.0;
 
-/// [`FIT2D_STEP_GAIN_REL`] in a valley ([`FIT2D_VALLEY_RATIO`]): the three such arcs the
+/// [`FIT2D_STEP_GAIN_REL`] in a valley ([`FIT2D_VALLEY_RATIO`]): the two such arcs the
 /// property test found kept 0.6e-3 to 3.3e-3 of their cost for an f64 step (RMS residuals
 /// 0.03-0.17 % above where a step would take them: micrometres). 1e-2 still fails a refinement that
 /// stopped early for want of trust (the near circle's 3.6e-2).
