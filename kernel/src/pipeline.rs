@@ -137,15 +137,6 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         &self.skin
     }
 
-    /// Adds one point of the skin around the mouth (camera frame, mm): a pixel in a ring just
-    /// outside the mouth mask ([`crate::skin`]). Push these after the mouth's own points: the
-    /// ring's depth bins are placed around the mouth points' mean when the first ring point
-    /// arrives. Ring points are not mouth points: they are not counted as input.
-    pub fn push_skin_point(&mut self, p_mm: [f32; 3]) {
-        self.place_skin();
-        self.skin.push(p_mm);
-    }
-
     /// Places the skin ring's bins around the mouth points' mean, once per frame (one pass
     /// over the grid's storage at the first ring point).
     fn place_skin(&mut self) {
@@ -156,8 +147,11 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         }
     }
 
-    /// Adds a run of skin-ring pixels `u_start..u_start + depth.len()` on `row` (see
-    /// [`Estimator::push_skin_point`]). Zero counts are skipped.
+    /// Adds a run of skin-ring pixels `u_start..u_start + depth.len()` on `row`: pixels just
+    /// outside the mouth mask ([`crate::skin`]). Push these after the mouth's own pixels: the
+    /// ring's depth bins are placed around the mouth points' mean when the first ring pixel
+    /// arrives. Ring pixels are not mouth pixels: they are not counted as input. Zero counts
+    /// are skipped.
     pub fn push_skin_run(
         &mut self,
         intrinsics: &Intrinsics,
