@@ -624,3 +624,45 @@ fn the_skin_ring_changes_only_what_it_flags() {
     // Behind a spoon some lips face the wrong way; most estimates agree with the skin.
     assert!(changed < 18, "{changed} of 36 robust estimates changed");
 }
+
+/// A mask that leaks along the face drags an opening's outer lip border out along the leak
+/// (its centre 10-26 mm from the inner contour's, its plane on the cheek or chin); such a
+/// border is no border: the inner contour alone gives the facing, flagged `partial_contour`
+/// (`robust::border_is_around_opening`). Scenes of the sixth session's sets (seeds 60606,
+/// 70707) and of dev-4a (2027): 5-10 deg off with the leaked border when measured, 0.4-2.3 deg
+/// without it.
+#[test]
+fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (state, seed, index) in [
+        (SynthState::HalfOpen, 70707, 16),
+        (SynthState::HalfOpen, 70707, 8),
+        (SynthState::HalfOpen, 60606, 2),
+        (SynthState::Open, 2027, 10),
+        (SynthState::Open, 60606, 1),
+    ] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(state, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
+            synth::scene_seed(seed, state, Perturb::PoorSeg, index),
+        );
+        let name = format!("{seed} {state:?} {index}");
+        assert_eq!(
+            s.truth.perturbations,
+            ["poor_seg:leak"],
+            "{name}: not a leaking mask"
+        );
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let e = run_fed(&s, &cfg, Some(DEFAULT_RING)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let off = deg(e.pose.normal, f3(s.truth.normal));
+        assert!(off < 3.0, "{name}: {off:.1} deg off");
+        assert!(
+            e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR)
+                && !e.quality.flags.has(QualityFlags::INCONSISTENT),
+            "{name}: {:?}",
+            e.quality
+        );
+    }
+}

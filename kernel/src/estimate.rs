@@ -93,8 +93,10 @@ pub struct PointCounts {
 pub struct QualityFlags(pub u16);
 
 impl QualityFlags {
-    /// Less than 60 % of the contour could be traced (occlusion, poor segmentation); for a
-    /// closed mouth also: no lip line, or no outer lip border to take the facing from.
+    /// Less than 60 % of the contour could be traced (occlusion, poor segmentation), or there
+    /// is no usable outer lip border: none found, or (an opening) one not centred on the
+    /// inner contour, from a mask that leaked along the face; for a closed mouth also: no lip
+    /// line.
     pub const PARTIAL_CONTOUR: u16 = 1 << 0;
     /// Points in front of the lips (a spoon or another occluder) were rejected.
     pub const OCCLUDER: u16 = 1 << 1;

@@ -872,14 +872,17 @@ fn open_estimate(
     let w_c = plane.mean_depth_mm(sa, sb) + r.contour.edge_offset_mm;
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
     let inner_normal = towards_camera(f.dir_to_camera(plane.normal_local), centre);
-    let outer_normal = outer_border(cells, a, None).and_then(|o| o.normal);
+    let outer_normal = outer_border(cells, a, None)
+        .filter(|o| border_is_around_opening(o, centre2, &r.contour, flags))
+        .and_then(|o| o.normal);
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
     // the silhouette of a near lip that hides the true edge; it is the better one for a
     // narrow (half-open) opening, where it gets [`HALF_OPEN_OUTER_WEIGHT`]. For a round
     // opening the two err in unrelated ways and their mean beats either. When they disagree by
     // much, one of them followed something else (the cavity, an occluder): the estimate says
-    // so.
+    // so. A border that is not around the opening (a leaking mask) is no border: the inner
+    // contour alone gives the facing, flagged as without an outer border.
     let normal = match outer_normal {
         Some(o) => {
             if angle_between_rad(o, inner_normal) > INNER_OUTER_MAX_RAD {
@@ -1180,6 +1183,36 @@ fn back_plane_normal(
         .filter(|p| a.gate.contains(*p) && dot(normal, *p) < offset_mm);
     let fit = crate::fit::plane::fit_tls(behind).ok()?;
     Some(towards_camera(fit.plane.normal, fit.plane.point_mm))
+}
+
+/// Farthest an opening's outer lip border may be centred from its inner contour's centre,
+/// mm. The lips are a ring around the opening: on clean synthetic scenes the two centres lie
+/// at most 2.9 mm apart (280 openings of the development sets). A mask that leaks along the
+/// face drags the outer border out along the leak (30-40 mm semi-major axes) and its centre
+/// 10-26 mm away, and the border's plane then follows the cheek or chin.
+const OUTER_MAX_CENTRE_SHIFT_MM: f32 = 6.0;
+/// The inner contour's centre is the reference for [`OUTER_MAX_CENTRE_SHIFT_MM`] only when at
+/// least this fraction of it was traced (a spoon over part of the opening moves that centre,
+/// and the outer border is then the better of the two).
+const WHOLE_CONTOUR_FRACTION: f32 = 0.8;
+
+/// Is the outer border `o` a ring around the opening whose inner contour, centred at
+/// `inner_centre` (lip frame, mm), is `contour`? Not when the inner contour is whole and no
+/// occluder was seen (`flags`), yet the two are centred more than
+/// [`OUTER_MAX_CENTRE_SHIFT_MM`] apart: the mask leaked past the lips (docs/DEVELOPING.md,
+/// seventh session).
+fn border_is_around_opening(
+    o: &OuterBorder,
+    inner_centre: [f32; 2],
+    contour: &Contour,
+    flags: u16,
+) -> bool {
+    let whole = contour.count() as f32 >= WHOLE_CONTOUR_FRACTION * BINS as f32;
+    if !whole || flags & QualityFlags::OCCLUDER != 0 {
+        return true;
+    }
+    let shift = crate::math::hypot(o.centre[0] - inner_centre[0], o.centre[1] - inner_centre[1]);
+    !(shift > OUTER_MAX_CENTRE_SHIFT_MM)
 }
 
 /// Largest plausible semi-axis of a lip outline, mm.
