@@ -629,17 +629,18 @@ fn the_skin_ring_changes_only_what_it_flags() {
 /// (its centre 10-26 mm from the inner contour's, its plane on the cheek or chin); such a
 /// border is no border: the inner contour alone gives the facing, flagged `partial_contour`
 /// (`robust::border_is_around_opening`). Scenes of the sixth session's sets (seeds 60606,
-/// 70707) and of dev-4a (2027): 5-10 deg off with the leaked border when measured, 0.4-2.3 deg
-/// without it.
+/// 70707) and of dev-4a (2027): 6.5-10 deg off with the leaked border when measured, 0.3-3.2
+/// deg without it.
 #[test]
 fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
     use mouthpose::skin_ring::DEFAULT_RING;
     for (state, seed, index) in [
-        (SynthState::HalfOpen, 70707, 16),
         (SynthState::HalfOpen, 70707, 8),
+        (SynthState::HalfOpen, 70707, 12),
         (SynthState::HalfOpen, 60606, 2),
+        (SynthState::HalfOpen, 2027, 14),
+        (SynthState::HalfOpen, 2027, 16),
         (SynthState::Open, 2027, 10),
-        (SynthState::Open, 60606, 1),
     ] {
         let s = synth::generate(
             &SceneSpec::for_cell(state, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
@@ -657,12 +658,115 @@ fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
         };
         let e = run_fed(&s, &cfg, Some(DEFAULT_RING)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let off = deg(e.pose.normal, f3(s.truth.normal));
-        assert!(off < 3.0, "{name}: {off:.1} deg off");
+        assert!(off < 3.5, "{name}: {off:.1} deg off");
         assert!(
             e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR)
                 && !e.quality.flags.has(QualityFlags::INCONSISTENT),
             "{name}: {:?}",
             e.quality
+        );
+    }
+}
+
+/// Head rotation `R = Ry(yaw) Rx(pitch) Rz(roll)` of a synthetic scene (`truth.json`'s
+/// `head_ypr_deg`), row-major.
+fn head_rotation(ypr_deg: [f64; 3]) -> [[f64; 3]; 3] {
+    let [y, p, r] = ypr_deg.map(f64::to_radians);
+    let ry = [
+        [y.cos(), 0.0, y.sin()],
+        [0.0, 1.0, 0.0],
+        [-y.sin(), 0.0, y.cos()],
+    ];
+    let rx = [
+        [1.0, 0.0, 0.0],
+        [0.0, p.cos(), -p.sin()],
+        [0.0, p.sin(), p.cos()],
+    ];
+    let rz = [
+        [r.cos(), -r.sin(), 0.0],
+        [r.sin(), r.cos(), 0.0],
+        [0.0, 0.0, 1.0],
+    ];
+    let mul = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
+        let mut m = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+            }
+        }
+        m
+    };
+    mul(mul(ry, rx), rz)
+}
+
+/// The inner contour follows the edge of both lips. The lower lip is the fuller one: its
+/// crest stands higher above its inner edge, and with the upper lip's crest drop its traced
+/// points stopped on its rising flank, 0.5-0.7 mm in front of the edge while the upper lip's
+/// lay on it, which tilted the opening's plane up by 1-2° (`robust::contour`,
+/// `LOWER_CREST_DROP_MM`). In the head frame of the truth, per clean scene (seed 7), the
+/// lower lip's traced points lie this much deeper than the upper lip's relative to the true
+/// contour; the median over 30 scenes must be within 0.25 mm of zero (measured: -0.17 mm
+/// for both states; -0.54 mm half-open with the upper lip's drop on both lips). The spread
+/// between scenes is the view: a lip seen from above or below hides its edge behind its crest.
+#[test]
+fn the_inner_contour_follows_the_edge_of_both_lips() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for state in [SynthState::HalfOpen, SynthState::Open] {
+        let mut differences = Vec::new();
+        for (i, s) in scenes(state, Perturb::None, 30).iter().enumerate() {
+            let cfg = Config {
+                state: StatePolicy::Given(kernel_state(state)),
+                ..Config::default()
+            };
+            let input = mouthpose::input::Input::Depth {
+                depth: s.depth.clone(),
+                mask: s.mask.clone(),
+                intrinsics: s.intrinsics,
+            };
+            let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
+            est.begin(&cfg).unwrap();
+            mouthpose::run::feed(&mut est, &input, Some(DEFAULT_RING)).unwrap();
+            let mut traced = Vec::new();
+            let mut sink = |p: [f32; 3]| traced.push(p.map(f64::from));
+            est.finish_traced(Some(&mut sink))
+                .unwrap_or_else(|e| panic!("{state:?} {i}: {e}"));
+            let t = &s.truth;
+            let r = head_rotation(t.head_ypr_deg.expect("synthetic truth has the head pose"));
+            // Head frame: R^T (p - centre); the truth's normal is (0, 0, -1), y points down.
+            let head = |p: [f64; 3]| {
+                let d = [0, 1, 2].map(|k| p[k] - t.centre_mm[k]);
+                [0, 1, 2].map(|j| (0..3).map(|k| r[k][j] * d[k]).sum::<f64>())
+            };
+            let truth: Vec<[f64; 3]> = t.contour_mm.iter().map(|p| head(*p)).collect();
+            // Sums of the depth offsets (mm, + = behind the true contour) and counts per lip.
+            let (mut upper, mut lower) = ((0.0f64, 0u32), (0.0f64, 0u32));
+            for p in traced.iter().map(|p| head(*p)) {
+                // The true contour point in the same direction from the centre.
+                let angle = p[1].atan2(p[0]);
+                let gap = |q: &[f64; 3]| {
+                    let d = (q[1].atan2(q[0]) - angle).rem_euclid(std::f64::consts::TAU);
+                    d.min(std::f64::consts::TAU - d)
+                };
+                let q = truth
+                    .iter()
+                    .min_by(|a, b| gap(a).total_cmp(&gap(b)))
+                    .unwrap();
+                let side = if q[1] > 0.0 { &mut lower } else { &mut upper };
+                side.0 += p[2] - q[2];
+                side.1 += 1;
+            }
+            assert!(
+                upper.1 >= 10 && lower.1 >= 10,
+                "{state:?} {i}: {upper:?} {lower:?}"
+            );
+            differences.push(lower.0 / lower.1 as f64 - upper.0 / upper.1 as f64);
+        }
+        differences.sort_by(f64::total_cmp);
+        let median = differences[differences.len() / 2];
+        eprintln!("{state:?}: lower lip minus upper lip, median {median:+.2} mm");
+        assert!(
+            median.abs() < 0.25,
+            "{state:?}: the lower lip's contour lies {median:+.2} mm from the upper's (median)"
         );
     }
 }

@@ -7,8 +7,10 @@
 //! 1. the innermost (outermost) lip point;
 //! 2. the sector's crest: the highest lip point within [`CREST_WINDOW_MM`] of it;
 //! 3. the contour point: the innermost lip point no more than [`CREST_DROP_MM`] below the
-//!    crest (for the outer border: the outermost point, the mask's edge on the skin). Inside an opening this is the top of the inner lip wall, however much of
-//!    the wall an oblique view shows, so every sector finds the same feature.
+//!    crest ([`LOWER_CREST_DROP_MM`] on the fuller lower lip); for the outer border the
+//!    outermost point, the mask's edge on the skin. Inside an opening this is the top of the
+//!    inner lip wall, however much of the wall an oblique view shows, so every sector finds
+//!    the same feature.
 //!
 //! A sector where an occluder (a spoon: points in front of the lip surface) reaches further in
 //! than the lips is left out, so a hidden arc is missing rather than wrong.
@@ -23,9 +25,17 @@ use crate::voxel::Voxel;
 pub(crate) const BINS: usize = 64;
 /// Radial window, from the innermost lip point, in which a sector's crest is looked for, mm.
 const CREST_WINDOW_MM: f32 = 5.0;
-/// Contour points lie at most this far below their sector's crest, mm (the inner wall of the
-/// lips falls steeply beyond it; the rounded lip edge lies 1-2 mm below the crest).
+/// Contour points lie at most this far below their sector's crest on the upper lip, mm (the
+/// inner wall of the lips falls steeply beyond it; the rounded lip edge lies 1-2 mm below the
+/// crest).
 const CREST_DROP_MM: f32 = 2.5;
+/// The same on the lower lip, mm. The lower lip is the fuller one (anatomically, and in the
+/// generator: its crest stands 1.1-4.5 mm above its inner edge, the upper's 0.6-2.0 mm): with
+/// the upper lip's drop its contour stopped on the lip's rising flank, 0.7 mm in front of and
+/// 0.4 mm outside the true edge on average, and tilted the opening's plane up by 1-2°. With
+/// 3.5 mm both lips' traced points lie within 0.2 mm of the edge on average (1,000 clean
+/// development openings: open mean 1.95 -> 1.60°; docs/DEVELOPING.md, seventh session).
+const LOWER_CREST_DROP_MM: f32 = 3.5;
 
 /// The surface band: residuals to the lip surface in `[-BEHIND_MM, FRONT_MM]` are lip points.
 pub(crate) const BEHIND_MM: f32 = 2.5;
@@ -234,9 +244,20 @@ pub(crate) fn trace(
         occluded: 0,
         edge_offset_mm: 0.0,
     };
+    // The lower lip: the side of the normaliser's major axis that lies lower in the image
+    // (camera +y is down), from the sign of the minor axis's image-y component.
+    let minor_y = -norm.sin * frame.x[1] + norm.cos * frame.y[1];
+    let down = if minor_y >= 0.0 { 1.0 } else { -1.0 };
     for s in cells.iter().filter_map(|c| sampler.sample(c)) {
         let b = s.sector;
-        let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - CREST_DROP_MM;
+        let (du, dv) = (s.local[0] - norm.centre[0], s.local[1] - norm.centre[1]);
+        let lower = (-du * norm.sin + dv * norm.cos) * down > 0.0;
+        let drop = if lower {
+            LOWER_CREST_DROP_MM
+        } else {
+            CREST_DROP_MM
+        };
+        let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - drop;
         if s.residual_mm <= FRONT_MM && near_crest && s.key < best_key[b] {
             best_key[b] = s.key;
             out.points[b] = s.local;

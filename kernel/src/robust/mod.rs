@@ -49,10 +49,12 @@ const CLOSED_MAX_CAVITY_FRACTION: f32 = 0.2;
 /// Inner-contour and outer-border normals further apart than this are inconsistent (14°).
 const INNER_OUTER_MAX_RAD: f32 = 0.2443;
 /// Weight of the outer border's normal in a half-open mouth's posture (the inner contour's
-/// gets the rest). Measured on two synthetic dev sets (71 clean half-open mouths): 1.0 gives a
-/// mean error of 2.88°, 0.8 2.36°, 0.5 3.01°, 0.0 5.72°; with poor segmentation 12.9° at 1.0,
-/// 10.6° at 0.8.
-const HALF_OPEN_OUTER_WEIGHT: f32 = 0.8;
+/// gets the rest). First measured on two synthetic dev sets (71 clean half-open mouths): 1.0
+/// gave a mean error of 2.88°, 0.8 2.36°, 0.5 3.01°, 0.0 5.72°. Since the lower lip's contour
+/// follows its edge ([`contour`], seventh session) the inner contour is the better half: on
+/// 308 clean development half-open mouths 0.8 gives 2.26°, 0.7 2.11°, 0.6 2.08°, 0.5 2.11°;
+/// with poor segmentation (78) 4.15, 3.76, 3.64, 3.75°.
+const HALF_OPEN_OUTER_WEIGHT: f32 = 0.6;
 /// Behind-the-surface limits of the successive lip-surface refits, mm.
 const SURFACE_BEHIND_SCHEDULE_MM: [f32; 4] = [3.0, 2.0, 1.5, 1.5];
 /// Iteration cap of the geometric ellipse/circle refinements.
