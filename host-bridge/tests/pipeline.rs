@@ -590,39 +590,87 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
     }
 }
 
-/// The ring changes no estimate that agrees with it: on the regression scenes (seed 7, every
-/// state, clean and behind a spoon) every estimate with the ring is the lips' own, bit for bit,
-/// or it says `skin_facing`; and in the paper mode the ring changes nothing at all.
+/// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
+/// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
+/// lips' centre, state and model; its normal is the skin plane's (flagged `skin_facing`), or
+/// the lips' and the skin's blended 0.7 / 0.3 (`SKIN_WEIGHT`), or, without a skin plane near
+/// the centre or with a disagreeing ring that a spoon lies in, the lips' own, bit for bit; in
+/// the paper mode the ring changes nothing at all.
 #[test]
-fn the_skin_ring_changes_only_what_it_flags() {
+fn the_skin_ring_changes_only_the_facing() {
     use mouthpose::skin_ring::DEFAULT_RING;
-    let mut changed = 0;
+    use mouthpose_kernel::geom::towards_camera;
+    let (mut facing, mut blended) = (0, 0);
     for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
         for perturb in [Perturb::None, Perturb::Spoon] {
             for (i, s) in scenes(state, perturb, 6).iter().enumerate() {
                 for mode in [Mode::Robust, Mode::Paper] {
+                    let name = format!("{state:?} {perturb:?} {i} {mode:?}");
                     let cfg = Config {
                         mode,
                         state: StatePolicy::Given(kernel_state(state)),
                         ..Config::default()
                     };
                     let lips = run_fed(s, &cfg, None);
-                    let with = run_fed(s, &cfg, Some(DEFAULT_RING));
-                    let flagged = with
-                        .as_ref()
-                        .is_ok_and(|e| e.quality.flags.has(QualityFlags::SKIN_FACING));
-                    if flagged {
-                        assert_eq!(mode, Mode::Robust, "{state:?} {perturb:?} {i}");
-                        changed += 1;
-                    } else {
-                        assert_eq!(with, lips, "{state:?} {perturb:?} {i} {mode:?}");
+                    if mode == Mode::Paper {
+                        assert_eq!(run_fed(s, &cfg, Some(DEFAULT_RING)), lips, "{name}");
+                        continue;
                     }
+                    let lips = lips.unwrap_or_else(|e| panic!("{name}: {e}"));
+                    // The ring's plane as the check sees it, from the same feed.
+                    let input = mouthpose::input::Input::Depth {
+                        depth: s.depth.clone(),
+                        mask: s.mask.clone(),
+                        intrinsics: s.intrinsics,
+                    };
+                    let mut est =
+                        Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
+                    est.begin(&cfg).unwrap();
+                    mouthpose::run::feed(&mut est, &input, Some(DEFAULT_RING)).unwrap();
+                    let with = est.finish().unwrap_or_else(|e| panic!("{name}: {e}"));
+                    let c = lips.pose.centre_mm;
+                    assert_eq!(with.pose.centre_mm, c, "{name}");
+                    assert_eq!((with.state, with.model), (lips.state, lips.model), "{name}");
+                    let Some(skin) = est.skin().plane_near(c[2]) else {
+                        assert_eq!(with, lips, "{name}: no skin plane, yet changed");
+                        continue;
+                    };
+                    let n = towards_camera(skin.plane.normal, c);
+                    let disagree = deg(lips.pose.normal, n) > 10.0;
+                    let expected = if with.quality.flags.has(QualityFlags::SKIN_FACING) {
+                        facing += 1;
+                        assert!(disagree, "{name}: flagged, yet agrees");
+                        n
+                    } else if disagree {
+                        // Lips with only a spoon against them and a ring the spoon is in.
+                        assert_eq!(with, lips, "{name}: disagrees, yet changed");
+                        continue;
+                    } else {
+                        blended += 1;
+                        assert_eq!(with.quality, lips.quality, "{name}");
+                        let b: [f32; 3] =
+                            std::array::from_fn(|k| 0.7 * lips.pose.normal[k] + 0.3 * n[k]);
+                        let len = b.iter().map(|x| x * x).sum::<f32>().sqrt();
+                        b.map(|x| x / len)
+                    };
+                    assert!(
+                        deg(with.pose.normal, expected) < 0.01,
+                        "{name}: {:?} against {expected:?}",
+                        with.pose.normal
+                    );
                 }
             }
         }
     }
     // Behind a spoon some lips face the wrong way; most estimates agree with the skin.
-    assert!(changed < 18, "{changed} of 36 robust estimates changed");
+    assert!(
+        facing < 18,
+        "{facing} of 36 robust estimates took the skin's facing"
+    );
+    assert!(
+        blended > 18,
+        "only {blended} of 36 robust estimates were blended"
+    );
 }
 
 /// A mask that leaks along the face drags an opening's outer lip border out along the leak

@@ -1,10 +1,15 @@
-//! The lips' facing checked against the skin around them ([`crate::skin`]).
+//! The lips' facing checked against, and blended with, the skin around them ([`crate::skin`]).
 //!
 //! Where the lips' own estimate and the plane of the skin ring disagree by more than
 //! 10° ([`MIN_AGREEMENT_COS`]), the lips are the ones that are wrong far more often than not: the
 //! far lip's border hidden behind its crest (a closed mouth seen from above or below), a spoon
-//! over the lips or taking their place, an eroded mask. The skin plane is itself 2-4° off the
-//! mouth's (philtrum, sulcus), so below that disagreement the lips' estimate stands.
+//! over the lips or taking their place, an eroded mask. The posture then faces as the skin
+//! does, flagged [`QualityFlags::SKIN_FACING`] and low quality.
+//!
+//! Below that disagreement the posture is the two blended, [`SKIN_WEIGHT`] of the skin's normal
+//! to the rest of the lips'. Their errors are of unrelated kinds: the skin plane is 2-4° off
+//! the mouth's (philtrum, sulcus), the lips' contour and border follow what the view shows of
+//! them (a lip seen from above or below, or from the side, hides its edge behind its crest).
 //!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
@@ -12,14 +17,15 @@
 //!
 //! Measured (sixth session, `docs/DEVELOPING.md`; robust mode, 1 mm, given state, the ring
 //! 2.5-10 mm outside the mask as `mouthpose fit` feeds it; mean degrees off the truth without
-//! the ring -> with it), on a set drawn after the rule was settled (seed 70707, 20 scenes per
-//! cell): clean closed 4.05 -> 2.48, half-open 2.64 -> 2.30, open 2.12 -> 2.12; poor
-//! segmentation 8.53 -> 7.64, 9.84 -> 3.91, 6.39 -> 3.47; spoon 19.56 -> 5.88, 16.54 -> 5.61,
-//! 7.45 -> 4.17. Over the 660 development and held-out scenes it was settled on, 5 estimates
-//! got worse by more than 1° (1.4 -> 9.2° the worst of the clean ones).
+//! the ring -> with the check alone), on a set drawn after the rule was settled (seed 70707,
+//! 20 scenes per cell): clean closed 4.05 -> 2.48, half-open 2.64 -> 2.30, open 2.12 -> 2.12;
+//! poor segmentation 8.53 -> 7.64, 9.84 -> 3.91, 6.39 -> 3.47; spoon 19.56 -> 5.88, 16.54 ->
+//! 5.61, 7.45 -> 4.17. The blend (seventh session), on 1,392 development scenes (308 clean
+//! and 78 with each perturbation per state): clean 2.86 -> 2.79 / 2.08 -> 1.75 / 1.60 -> 1.23
+//! (closed / half-open / open), the perturbed cells within -0.3..+0.03°.
 
 use crate::estimate::{Estimate, QualityFlags};
-use crate::geom::{dot, towards_camera};
+use crate::geom::{add, dot, normalize, scale, towards_camera};
 use crate::pose::Pose;
 use crate::skin::SkinRing;
 
@@ -32,13 +38,20 @@ const MIN_AGREEMENT_COS: f32 = 0.984_81;
 /// own curvature over a ring 2.5-10 mm wide gives 1-3 mm; a spoon in the ring 5-8 mm).
 const CLEAN_RING_MAX_MM: f32 = 2.5;
 
+/// Weight of the skin plane's normal in the posture when it agrees with the lips' (the lips'
+/// gets the rest). On the development sets (mean degrees, clean scenes; closed / half-open /
+/// open): 0 gives 2.86 / 2.08 / 1.60, 0.25 2.78 / 1.78 / 1.25, 0.3 2.79 / 1.75 / 1.23, 0.35
+/// 2.81 / 1.73 / 1.22; 0.5 (two sets only) 0.1-0.2° worse than 0.25 for closed mouths.
+pub(crate) const SKIN_WEIGHT: f32 = 0.3;
+
 /// Score factor of an estimate that takes the skin's facing: two estimates of the facing
 /// disagreed, so it is low quality (an estimate scores at most 1).
 const SKIN_SCORE_FACTOR: f32 = 0.45;
 
 /// `e` with the skin plane's normal when the two disagree (flag
-/// [`QualityFlags::SKIN_FACING`]), else `e` unchanged; also unchanged without a skin plane
-/// near the centre's depth (no ring pushed, too few ring points, a ring that is a strip).
+/// [`QualityFlags::SKIN_FACING`]), else with the two normals blended ([`SKIN_WEIGHT`]);
+/// unchanged without a skin plane near the centre's depth (no ring pushed, too few ring
+/// points, a ring that is a strip). The centre, state and model are always the lips'.
 /// Never inlined: its frame (the ring's eigen-decomposition, a copy of the estimate) must not
 /// sit in the caller's while the caller runs the robust analysis.
 #[inline(never)]
@@ -50,6 +63,13 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let n = towards_camera(skin.plane.normal, c);
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
+        let blend = add(
+            scale(e.pose.normal, 1.0 - SKIN_WEIGHT),
+            scale(n, SKIN_WEIGHT),
+        );
+        if let Some(pose) = normalize(blend).and_then(|b| Pose::new(c, b, e.pose.x_axis)) {
+            e.pose = pose;
+        }
         return e;
     }
     // Lips with nothing against them but a spoon near by (which may lie in the ring too)
