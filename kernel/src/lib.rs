@@ -23,7 +23,7 @@
 //! - `robust` / `paper`: the two estimation modes (private; chosen by [`estimate::Mode`]).
 //! - [`pose`]: posture frame, Euler ZYX, `T_mp` (Eq. 11), angle and Euler deviations.
 //! - [`skin`]: the skin ring just outside the mouth mask, as depth-binned plane moments (the
-//!   robust mode checks the lips' facing against it).
+//!   robust mode checks the lips' facing against it and blends it in).
 //! - [`state`]: mouth state, given or classified from the geometry.
 //! - [`estimate`]: the result type.
 //! - `wire`: the serial protocol (COBS + CRC-32 framed postcard messages; `docs/PROTOCOL.md`).

@@ -5,8 +5,8 @@
 //! lip's border hides behind its own crest; a spoon can cover most of the lips; an eroded mask
 //! leaves a remnant too small to hold a plane. The skin just outside the mask is seen in all of
 //! these. Its plane is not the mouth's (the philtrum above, the mentolabial sulcus below tilt
-//! it by 2-4°), so the robust mode uses it as a check on the lips' own facing, not instead of
-//! it (`robust::skin_check`).
+//! it by 2-4°), so the robust mode uses it as a check on the lips' own facing and blends it
+//! into a facing that agrees with it, not instead of it (`robust::skin_check`).
 //!
 //! # Memory and time
 //! [`BINS`] bins of [`BIN_MM`] of depth, each with a count and nine `f32` moments (40 bytes):
