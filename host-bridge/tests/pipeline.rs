@@ -523,13 +523,13 @@ fn f3(v: [f64; 3]) -> [f32; 3] {
     [v[0] as f32, v[1] as f32, v[2] as f32]
 }
 
-/// Runs a synthetic scene as `mouthpose fit` does (`run::feed`: masked runs, then the skin ring
-/// `skin` around the mask).
-fn run_fed(
+/// An estimator fed a synthetic scene as `mouthpose fit` feeds it (`run::feed`: masked runs,
+/// then the skin ring `skin` around the mask), ready to finish.
+fn fed(
     s: &synth::Scene,
     config: &Config,
     skin: Option<mouthpose::skin_ring::RingSpec>,
-) -> Result<Estimate, Error> {
+) -> Result<Estimator<Vec<Voxel>>, Error> {
     let input = mouthpose::input::Input::Depth {
         depth: s.depth.clone(),
         mask: s.mask.clone(),
@@ -538,7 +538,16 @@ fn run_fed(
     let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
     est.begin(config)?;
     mouthpose::run::feed(&mut est, &input, skin)?;
-    est.finish()
+    Ok(est)
+}
+
+/// Runs a synthetic scene as `mouthpose fit` does (see [`fed`]).
+fn run_fed(
+    s: &synth::Scene,
+    config: &Config,
+    skin: Option<mouthpose::skin_ring::RingSpec>,
+) -> Result<Estimate, Error> {
+    fed(s, config, skin)?.finish()
 }
 
 /// Where the lips face the wrong way (a spoon took their place, an eroded mask, a closed mouth
@@ -618,15 +627,7 @@ fn the_skin_ring_changes_only_the_facing() {
                     }
                     let lips = lips.unwrap_or_else(|e| panic!("{name}: {e}"));
                     // The ring's plane as the check sees it, from the same feed.
-                    let input = mouthpose::input::Input::Depth {
-                        depth: s.depth.clone(),
-                        mask: s.mask.clone(),
-                        intrinsics: s.intrinsics,
-                    };
-                    let mut est =
-                        Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
-                    est.begin(&cfg).unwrap();
-                    mouthpose::run::feed(&mut est, &input, Some(DEFAULT_RING)).unwrap();
+                    let mut est = fed(s, &cfg, Some(DEFAULT_RING)).unwrap();
                     let with = est.finish().unwrap_or_else(|e| panic!("{name}: {e}"));
                     let c = lips.pose.centre_mm;
                     assert_eq!(with.pose.centre_mm, c, "{name}");
@@ -766,14 +767,7 @@ fn the_inner_contour_follows_the_edge_of_both_lips() {
                 state: StatePolicy::Given(kernel_state(state)),
                 ..Config::default()
             };
-            let input = mouthpose::input::Input::Depth {
-                depth: s.depth.clone(),
-                mask: s.mask.clone(),
-                intrinsics: s.intrinsics,
-            };
-            let mut est = Estimator::from_storage(vec![Voxel::EMPTY; 2 * s.cloud_mm.len() + 1024]);
-            est.begin(&cfg).unwrap();
-            mouthpose::run::feed(&mut est, &input, Some(DEFAULT_RING)).unwrap();
+            let mut est = fed(s, &cfg, Some(DEFAULT_RING)).unwrap();
             let mut traced = Vec::new();
             let mut sink = |p: [f32; 3]| traced.push(p.map(f64::from));
             est.finish_traced(Some(&mut sink))

@@ -33,8 +33,9 @@ const CREST_DROP_MM: f32 = 2.5;
 /// generator: its crest stands 1.1-4.5 mm above its inner edge, the upper's 0.6-2.0 mm): with
 /// the upper lip's drop its contour stopped on the lip's rising flank, 0.7 mm in front of and
 /// 0.4 mm outside the true edge on average, and tilted the opening's plane up by 1-2°. With
-/// 3.5 mm both lips' traced points lie within 0.2 mm of the edge on average (1,000 clean
-/// development openings: open mean 1.95 -> 1.60°; docs/DEVELOPING.md, seventh session).
+/// 3.5 mm both lips' traced points lie within 0.2 mm of the edge on average (308 clean
+/// development openings per state: open mean 1.95 -> 1.60°, half-open 2.34 -> 2.26°;
+/// docs/DEVELOPING.md, seventh session).
 const LOWER_CREST_DROP_MM: f32 = 3.5;
 
 /// The surface band: residuals to the lip surface in `[-BEHIND_MM, FRONT_MM]` are lip points.

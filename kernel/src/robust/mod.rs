@@ -1190,10 +1190,11 @@ fn back_plane_normal(
 }
 
 /// Farthest an opening's outer lip border may be centred from its inner contour's centre,
-/// mm. The lips are a ring around the opening: on clean synthetic scenes the two centres lie
-/// at most 2.9 mm apart (280 openings of the development sets). A mask that leaks along the
-/// face drags the outer border out along the leak (30-40 mm semi-major axes) and its centre
-/// 10-26 mm away, and the border's plane then follows the cheek or chin.
+/// mm. The lips are a ring around the opening: on the 40 clean openings of the held-out set
+/// the two centres lie at most 2.9 mm apart, and none of 360 clean development openings is
+/// past this limit. A mask that leaks along the face drags the outer border out along the
+/// leak (30-40 mm semi-major axes) and its centre 8-26 mm away, and the border's plane then
+/// follows the cheek or chin.
 const OUTER_MAX_CENTRE_SHIFT_MM: f32 = 6.0;
 /// The inner contour's centre is the reference for [`OUTER_MAX_CENTRE_SHIFT_MM`] only when at
 /// least this fraction of it was traced (a spoon over part of the opening moves that centre,

@@ -63,6 +63,7 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let n = towards_camera(skin.plane.normal, c);
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
+        // They agree: the blend.
         let blend = add(
             scale(e.pose.normal, 1.0 - SKIN_WEIGHT),
             scale(n, SKIN_WEIGHT),
