@@ -1,5 +1,6 @@
 //! The skin ring: the pixels of a depth frame a few millimetres outside the mouth mask, which
-//! the kernel's robust mode checks the lips' facing against (`mouthpose_kernel::skin`).
+//! the kernel's robust mode checks the lips' facing against and blends into it
+//! (`mouthpose_kernel::skin`).
 //!
 //! The ring is the set of unmasked pixels whose Euclidean distance (in pixels) to the nearest
 //! masked pixel lies in `(inner, outer]`, the two radii converted from millimetres at the

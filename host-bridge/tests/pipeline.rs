@@ -717,37 +717,6 @@ fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
     }
 }
 
-/// Head rotation `R = Ry(yaw) Rx(pitch) Rz(roll)` of a synthetic scene (`truth.json`'s
-/// `head_ypr_deg`), row-major.
-fn head_rotation(ypr_deg: [f64; 3]) -> [[f64; 3]; 3] {
-    let [y, p, r] = ypr_deg.map(f64::to_radians);
-    let ry = [
-        [y.cos(), 0.0, y.sin()],
-        [0.0, 1.0, 0.0],
-        [-y.sin(), 0.0, y.cos()],
-    ];
-    let rx = [
-        [1.0, 0.0, 0.0],
-        [0.0, p.cos(), -p.sin()],
-        [0.0, p.sin(), p.cos()],
-    ];
-    let rz = [
-        [r.cos(), -r.sin(), 0.0],
-        [r.sin(), r.cos(), 0.0],
-        [0.0, 0.0, 1.0],
-    ];
-    let mul = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
-        let mut m = [[0.0; 3]; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-            }
-        }
-        m
-    };
-    mul(mul(ry, rx), rz)
-}
-
 /// The inner contour follows the edge of both lips. The lower lip is the fuller one: its
 /// crest stands higher above its inner edge, and with the upper lip's crest drop its traced
 /// points stopped on its rising flank, 0.5-0.7 mm in front of the edge while the upper lip's
@@ -773,7 +742,8 @@ fn the_inner_contour_follows_the_edge_of_both_lips() {
             est.finish_traced(Some(&mut sink))
                 .unwrap_or_else(|e| panic!("{state:?} {i}: {e}"));
             let t = &s.truth;
-            let r = head_rotation(t.head_ypr_deg.expect("synthetic truth has the head pose"));
+            let ypr_deg = t.head_ypr_deg.expect("synthetic truth has the head pose");
+            let r = mouthpose::synth::render::head_rotation(ypr_deg.map(f64::to_radians));
             // Head frame: R^T (p - centre); the truth's normal is (0, 0, -1), y points down.
             let head = |p: [f64; 3]| {
                 let d = [0, 1, 2].map(|k| p[k] - t.centre_mm[k]);

@@ -247,18 +247,20 @@ pub(crate) fn trace(
     };
     // The lower lip: the side of the normaliser's major axis that lies lower in the image
     // (camera +y is down), from the sign of the minor axis's image-y component.
+    // Only sectors with a crest (the inner contour) ask for it.
     let minor_y = -norm.sin * frame.x[1] + norm.cos * frame.y[1];
     let down = if minor_y >= 0.0 { 1.0 } else { -1.0 };
-    for s in cells.iter().filter_map(|c| sampler.sample(c)) {
-        let b = s.sector;
-        let (du, dv) = (s.local[0] - norm.centre[0], s.local[1] - norm.centre[1]);
-        let lower = (-du * norm.sin + dv * norm.cos) * down > 0.0;
-        let drop = if lower {
+    let drop_mm = |l: [f32; 3]| {
+        let (du, dv) = (l[0] - norm.centre[0], l[1] - norm.centre[1]);
+        if (-du * norm.sin + dv * norm.cos) * down > 0.0 {
             LOWER_CREST_DROP_MM
         } else {
             CREST_DROP_MM
-        };
-        let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - drop;
+        }
+    };
+    for s in cells.iter().filter_map(|c| sampler.sample(c)) {
+        let b = s.sector;
+        let near_crest = !crest[b].is_finite() || s.residual_mm >= crest[b] - drop_mm(s.local);
         if s.residual_mm <= FRONT_MM && near_crest && s.key < best_key[b] {
             best_key[b] = s.key;
             out.points[b] = s.local;
