@@ -153,14 +153,18 @@ pub fn moments<I: Iterator<Item = [f32; 3]> + Clone>(points: I) -> Result<Moment
         count += 1;
     }
     let mean = add(first, scale(s, 1.0 / count as f32));
+    // The upper triangle, written out: nested iterator loops here cost more than the six
+    // multiply-adds on the M4F at opt-level "s" (this runs over the whole cloud a dozen times
+    // a frame).
     let mut c = [[0.0f32; 3]; 3];
     for p in points {
         let d = sub(p, mean);
-        for (i, row) in c.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate().skip(i) {
-                *v += d[i] * d[j];
-            }
-        }
+        c[0][0] += d[0] * d[0];
+        c[0][1] += d[0] * d[1];
+        c[0][2] += d[0] * d[2];
+        c[1][1] += d[1] * d[1];
+        c[1][2] += d[1] * d[2];
+        c[2][2] += d[2] * d[2];
     }
     let inv = 1.0 / count as f32;
     for i in 0..3 {

@@ -155,18 +155,19 @@ fn estimate_in_state(
         semi_minor_mm: b_mm,
     };
     // The paper's figures: distances of the projected points to the fitted curve.
+    let in_plane = ellipse::Ellipse2 {
+        centre_mm: [0.0, 0.0],
+        semi_major_mm: a_mm,
+        semi_minor_mm: b_mm,
+        angle_rad: 0.0,
+    }
+    .prepared();
     let metrics = quadric::metrics(pts(), |p| {
         let l = conic.frame.to_local(p);
         let d = if state == MouthState::Open {
             crate::math::sqrt(l[0] * l[0] + l[1] * l[1]) - a_mm
         } else {
-            ellipse::Ellipse2 {
-                centre_mm: [0.0, 0.0],
-                semi_major_mm: a_mm,
-                semi_minor_mm: b_mm,
-                angle_rad: 0.0,
-            }
-            .distance_mm([l[0], l[1]])
+            in_plane.distance_mm([l[0], l[1]])
         };
         (d, 0.0)
     });

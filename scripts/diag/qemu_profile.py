@@ -123,7 +123,7 @@ def lines_of(elf, addrs, names, runs, block_len, pattern, total):
         outer = next((loc for fn, loc in reversed(chain) if "mouthpose_kernel" in fn), chain[-1][1])
         by_line[f"{inner}  (in {outer})" if outer != inner else inner] += cost
     print(f"\nsource lines in symbols matching {pattern!r}:")
-    for line, n in by_line.most_common(30):
+    for line, n in by_line.most_common(int(os.environ.get("PROFILE_TOP", "30"))):
         print(f"{n:>12,} {100.0 * n / total:5.1f} %  {line[:140]}")
 
 

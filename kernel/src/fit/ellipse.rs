@@ -47,6 +47,32 @@ pub struct Ellipse2 {
     pub angle_rad: f32,
 }
 
+/// An [`Ellipse2`] ready to measure many points (see [`Ellipse2::prepared`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PreparedEllipse {
+    ellipse: Ellipse2,
+    sin: f32,
+    cos: f32,
+}
+
+impl PreparedEllipse {
+    /// [`Ellipse2::signed_distance_mm`], millimetres: positive outside, negative inside.
+    #[inline]
+    pub fn signed_distance_mm(&self, p_mm: [f32; 2]) -> f32 {
+        let e = &self.ellipse;
+        let (s, c) = (self.sin, self.cos);
+        let (dx, dy) = (p_mm[0] - e.centre_mm[0], p_mm[1] - e.centre_mm[1]);
+        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+        foot_point_local(e.semi_major_mm, e.semi_minor_mm, u, v).signed_distance
+    }
+
+    /// [`Ellipse2::distance_mm`], millimetres.
+    #[inline]
+    pub fn distance_mm(&self, p_mm: [f32; 2]) -> f32 {
+        libm::fabsf(self.signed_distance_mm(p_mm))
+    }
+}
+
 impl Ellipse2 {
     /// The point at parameter `t_rad`:
     /// `centre + R(angle) (semi_major cos t, semi_minor sin t)`, millimetres.
@@ -130,10 +156,7 @@ impl Ellipse2 {
     /// an error `e` in the foot point changes it only by `O(e²)`; the tests hold it within
     /// 1e-5 of the semi-major axis of a dense-sampling f64 reference (aspect ratios 1 to 5).
     pub fn signed_distance_mm(&self, p_mm: [f32; 2]) -> f32 {
-        let (s, c) = (libm::sinf(self.angle_rad), libm::cosf(self.angle_rad));
-        let (dx, dy) = (p_mm[0] - self.centre_mm[0], p_mm[1] - self.centre_mm[1]);
-        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
-        foot_point_local(self.semi_major_mm, self.semi_minor_mm, u, v).signed_distance
+        self.prepared().signed_distance_mm(p_mm)
     }
 
     /// Orthogonal (absolute) distance from `p_mm` to the ellipse, millimetres; the absolute
@@ -141,6 +164,20 @@ impl Ellipse2 {
     #[inline]
     pub fn distance_mm(&self, p_mm: [f32; 2]) -> f32 {
         libm::fabsf(self.signed_distance_mm(p_mm))
+    }
+
+    /// The ellipse with the sine and cosine of its angle worked out once, for measuring many
+    /// points: [`PreparedEllipse::signed_distance_mm`] equals
+    /// [`Ellipse2::signed_distance_mm`] bit for bit without two `libm` trigonometric calls
+    /// per point (which the M4F's single-precision FPU computes in software `f64`, about
+    /// 1,000 instructions per call).
+    #[inline]
+    pub fn prepared(&self) -> PreparedEllipse {
+        PreparedEllipse {
+            ellipse: *self,
+            sin: libm::sinf(self.angle_rad),
+            cos: libm::cosf(self.angle_rad),
+        }
     }
 
     /// Finite with both semi-axes positive.

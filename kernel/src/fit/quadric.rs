@@ -109,6 +109,16 @@ pub fn fit_surface_local<I: Iterator<Item = [f32; 3]> + Clone>(
     frame: &Frame,
 ) -> Result<(QuadricSurface, FitMetrics), Error> {
     let (surface, n, mean_height_mm) = solve_surface(local.clone(), frame)?;
+    with_metrics(surface, local, n, mean_height_mm)
+}
+
+/// `surface` with its metrics over `local` (`n` points of mean height `mean_height_mm`).
+fn with_metrics<I: Iterator<Item = [f32; 3]>>(
+    surface: QuadricSurface,
+    local: I,
+    n: u32,
+    mean_height_mm: f32,
+) -> Result<(QuadricSurface, FitMetrics), Error> {
     let metrics = metrics_about_mean(
         local,
         |l| (l[2], surface.height_mm(l[0], l[1])),
@@ -141,19 +151,64 @@ pub fn fit_surface_only_local<I: Iterator<Item = [f32; 3]> + Clone>(
     solve_surface(local, frame).map(|(surface, _, _)| surface)
 }
 
+/// [`fit_surface_only_local`] that also returns the scale its normal equations used (the
+/// points' RMS radius from the frame's axis, mm), for [`refit_surface_only_local`] and
+/// [`refit_surface_local`] of nearly the same points.
+pub fn fit_surface_only_local_scaled<I: Iterator<Item = [f32; 3]> + Clone>(
+    local: I,
+    frame: &Frame,
+) -> Result<(QuadricSurface, f32), Error> {
+    let (n, s, _) = spread(local.clone())?;
+    let (surface, got, _) = solve_at_scale(local, frame, s)?;
+    debug_assert_eq!(got, n);
+    Ok((surface, s))
+}
+
+/// [`fit_surface_only_local`] in one pass: the normal equations are scaled by `scale_mm` (an
+/// earlier fit's, see [`fit_surface_only_local_scaled`]) instead of the points' own RMS
+/// radius, which would cost a pass of its own. The same least-squares surface up to `f32`
+/// rounding, for any scale within a few times the points' spread.
+pub fn refit_surface_only_local<I: Iterator<Item = [f32; 3]>>(
+    local: I,
+    frame: &Frame,
+    scale_mm: f32,
+) -> Result<QuadricSurface, Error> {
+    solve_at_scale(local, frame, scale_mm).map(|(surface, _, _)| surface)
+}
+
+/// [`fit_surface_local`] in two passes (the normal equations at `scale_mm`, as
+/// [`refit_surface_only_local`], then the metrics).
+pub fn refit_surface_local<I: Iterator<Item = [f32; 3]> + Clone>(
+    local: I,
+    frame: &Frame,
+    scale_mm: f32,
+) -> Result<(QuadricSurface, FitMetrics), Error> {
+    let (surface, n, mean_height_mm) = solve_at_scale(local.clone(), frame, scale_mm)?;
+    with_metrics(surface, local, n, mean_height_mm)
+}
+
 /// The least-squares quadric over `frame`, the number of points and their mean height
 /// (`frame` z, mm): two passes (count and RMS radius for scaling, then the normal equations).
 fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     local: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, u32, f32), Error> {
+    let (n, s, mean_height_mm) = spread(local.clone())?;
+    let (surface, got, _) = solve_at_scale(local, frame, s)?;
+    debug_assert_eq!(got, n);
+    Ok((surface, n, mean_height_mm))
+}
+
+/// Pass 1 of [`solve_surface`]: the number of points, their RMS radius from the frame's axis
+/// (the scale of the normal equations, mm) and their mean height (mm).
+fn spread<I: Iterator<Item = [f32; 3]>>(local: I) -> Result<(u32, f32, f32), Error> {
     // Pass 1: count, RMS radius for scaling, finiteness, mean height (summed relative to the
     // first point's, so that a frame far from the points does not cost the mean its precision).
     let mut n = 0u32;
     let mut r2_sum = 0.0f32;
     let mut first_height: Option<f32> = None;
     let mut height_sum = 0.0f32;
-    for l in local.clone() {
+    for l in local {
         if !is_finite3(l) {
             return Err(Error::NonFiniteInput);
         }
@@ -168,6 +223,21 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     if !(s > MIN_SPREAD_MM) {
         return Err(Error::Degenerate(Degeneracy::Coincident));
     }
+    Ok((n, s, first_height.unwrap_or(0.0) + height_sum / n as f32))
+}
+
+/// The least-squares quadric over `frame` with the normal equations scaled by `scale_mm`
+/// (any length within a few times the points' RMS radius conditions them), the number of
+/// points and their mean height (mm): one pass.
+fn solve_at_scale<I: Iterator<Item = [f32; 3]>>(
+    local: I,
+    frame: &Frame,
+    scale_mm: f32,
+) -> Result<(QuadricSurface, u32, f32), Error> {
+    if !(scale_mm > MIN_SPREAD_MM) || !scale_mm.is_finite() {
+        return Err(Error::Degenerate(Degeneracy::Coincident));
+    }
+    let s = scale_mm;
     let inv_s = 1.0 / s;
     // Pass 2: normal equations in scaled coordinates. `AᵀA` over the rows
     // `[1, u, v, u², uv, v²]` holds only the 15 moments `Σ uᵃ vᵇ` with `a + b <= 4`; they are
@@ -176,7 +246,12 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     // "s" on the M4F.
     let mut m = [0.0f32; 15];
     let mut atb = [0.0f32; 6];
+    let mut n = 0u32;
     for l in local {
+        if !is_finite3(l) {
+            return Err(Error::NonFiniteInput);
+        }
+        n += 1;
         let (u, v, z) = (l[0] * inv_s, l[1] * inv_s, l[2]);
         let (uu, uv, vv) = (u * u, u * v, v * v);
         let terms = [
@@ -202,6 +277,13 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         for (acc, t) in atb.iter_mut().zip(&terms[..6]) {
             *acc += t * z;
         }
+    }
+    if n < 6 {
+        return Err(Error::TooFewPoints { needed: 6, got: n });
+    }
+    // The points' own RMS radius (`m[3] + m[5]` is their `Σ (u² + v²)` in units of `s`).
+    if !(s * crate::math::sqrt((m[3] + m[5]) / n as f32) > MIN_SPREAD_MM) {
+        return Err(Error::Degenerate(Degeneracy::Coincident));
     }
     // Exponents (a, b) of the row's six monomials; moment (a, b) is m[d (d + 1) / 2 + b] with
     // d = a + b (the order of `terms` above).
@@ -239,8 +321,7 @@ fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
         frame: *frame,
         coeffs,
     };
-    let mean_height_mm = first_height.unwrap_or(0.0) + height_sum / n as f32;
-    Ok((surface, n, mean_height_mm))
+    Ok((surface, n, atb[0] / n as f32))
 }
 
 /// RMSE, MAE and R² of `(actual, fitted)` pairs produced by `pair` for every point.
@@ -328,6 +409,61 @@ mod tests {
             m.rmse_mm < 0.01 && m.mae_mm <= m.rmse_mm && m.r2 > 0.999,
             "{m:?}"
         );
+    }
+
+    /// A refit at another fit's scale is the same least-squares surface: the scale only
+    /// conditions the normal equations. Checked for scales from a third to three times the
+    /// points' own RMS radius, and for the refit's own errors.
+    #[test]
+    fn a_refit_at_a_borrowed_scale_is_the_same_surface() {
+        let c = [2.0, 0.3, -0.2, -0.01, 0.004, -0.02];
+        let f = camera_frame([10.0, -5.0, 300.0]);
+        let truth = QuadricSurface {
+            frame: f,
+            coeffs: c,
+        };
+        let local: [[f32; 3]; 400] = core::array::from_fn(|i| {
+            let (u, v) = ((i % 20) as f32 * 2.0 - 20.0, (i / 20) as f32 * 1.5 - 15.0);
+            // A deterministic +-0.2 mm roughness, so the fit has residuals.
+            let noise = 0.2 * ((i as f32 * 0.618).fract() - 0.5);
+            [u, v, truth.height_mm(u, v) + noise]
+        });
+        let pts = || local.iter().copied();
+        let (own, own_scale) = fit_surface_only_local_scaled(pts(), &f).unwrap();
+        assert_eq!(own, fit_surface_only_local(pts(), &f).unwrap());
+        let (own_m, m) = fit_surface_local(pts(), &f).unwrap();
+        assert_eq!(own_m, own);
+        for factor in [0.33f32, 0.7, 1.0, 1.6, 3.0] {
+            let scale = own_scale * factor;
+            let re = refit_surface_only_local(pts(), &f, scale).unwrap();
+            for k in 0..6 {
+                let tol = 2e-5 * own.coeffs[k].abs().max(1.0);
+                assert!(
+                    (re.coeffs[k] - own.coeffs[k]).abs() < tol,
+                    "x{factor} c{k}: {re:?}"
+                );
+            }
+            let (re_m, rm) = refit_surface_local(pts(), &f, scale).unwrap();
+            assert_eq!(re_m, re);
+            assert_eq!(rm.count, m.count);
+            assert!((rm.rmse_mm - m.rmse_mm).abs() < 1e-5 && (rm.r2 - m.r2).abs() < 1e-5);
+        }
+        assert_eq!(
+            refit_surface_only_local(pts().take(5), &f, own_scale).unwrap_err(),
+            Error::TooFewPoints { needed: 6, got: 5 }
+        );
+        let mut bad = local;
+        bad[7][2] = f32::NAN;
+        assert_eq!(
+            refit_surface_only_local(bad.iter().copied(), &f, own_scale).unwrap_err(),
+            Error::NonFiniteInput
+        );
+        for scale in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            assert_eq!(
+                refit_surface_only_local(pts(), &f, scale).unwrap_err(),
+                Error::Degenerate(Degeneracy::Coincident)
+            );
+        }
     }
 
     #[test]

@@ -134,8 +134,11 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     // they are (one conversion per point and pass).
     let local = || pts().map(|p| frame.to_local(p));
     let band = gate::PLANE_BAND_MM + 1.0;
-    let mut surface =
-        quadric::fit_surface_only_local(local().filter(|l| libm::fabsf(l[2]) < band), &frame)?;
+    // The refits take the first fit's scale for their normal equations: one pass each.
+    let (mut surface, scale_mm) = quadric::fit_surface_only_local_scaled(
+        local().filter(|l| libm::fabsf(l[2]) < band),
+        &frame,
+    )?;
     // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
     // the inner lip wall stop pulling the lip surface back into the opening. Only the last
     // fit's metrics are kept.
@@ -143,15 +146,17 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     let last = SURFACE_BEHIND_SCHEDULE_MM[REFITS - 1];
     for &behind in &SURFACE_BEHIND_SCHEDULE_MM[..REFITS - 1] {
         let s = surface;
-        surface = quadric::fit_surface_only_local(
+        surface = quadric::refit_surface_only_local(
             local().filter(|l| (-behind..=FRONT_MM).contains(&s.residual_local_mm(*l))),
             &frame,
+            scale_mm,
         )?;
     }
     let s = surface;
-    let (surface, metrics) = quadric::fit_surface_local(
+    let (surface, metrics) = quadric::refit_surface_local(
         local().filter(|l| (-last..=FRONT_MM).contains(&s.residual_local_mm(*l))),
         &frame,
+        scale_mm,
     )?;
     let mut a = Analysis {
         gate,
@@ -202,10 +207,16 @@ enum Curve {
 }
 
 impl Curve {
-    fn distance_mm(&self, p: [f32; 2]) -> f32 {
-        match self {
-            Curve::Ellipse(e) => e.distance_mm(p),
-            Curve::Circle(c) => libm::fabsf(c.distance_mm(p)),
+    /// Orthogonal distance from a point to the curve, mm, as a function: an ellipse's
+    /// rotation is worked out once for all the points measured with it.
+    fn distance_fn(&self) -> impl Fn([f32; 2]) -> f32 {
+        let prepared = match *self {
+            Curve::Ellipse(e) => Ok(e.prepared()),
+            Curve::Circle(c) => Err(c),
+        };
+        move |p| match &prepared {
+            Ok(e) => e.distance_mm(p),
+            Err(c) => c.distance_mm(p),
         }
     }
     fn normaliser(&self) -> Normaliser {
@@ -250,8 +261,9 @@ fn fit_curve(contour: &mut Contour, circle_model: bool) -> Result<(Curve, f32), 
         let rms = contour_rms(contour, &curve);
         let limit = (3.0 * rms).max(TRIM_MIN_MM);
         let mut trimmed = false;
+        let distance_mm = curve.distance_fn();
         for b in 0..BINS {
-            if contour.traced[b] && curve.distance_mm(uv(contour.points[b])) > limit {
+            if contour.traced[b] && distance_mm(uv(contour.points[b])) > limit {
                 contour.traced[b] = false;
                 trimmed = true;
             }
@@ -288,8 +300,9 @@ fn fit_once(contour: &Contour, circle_model: bool) -> Result<Curve, Error> {
 
 fn contour_rms(contour: &Contour, curve: &Curve) -> f32 {
     let (mut s, mut n) = (0.0f32, 0u32);
+    let distance_mm = curve.distance_fn();
     for p in contour.iter() {
-        let d = curve.distance_mm(uv(p));
+        let d = distance_mm(uv(p));
         s += d * d;
         n += 1;
     }
@@ -952,8 +965,9 @@ fn open_estimate(
     }
     // The contour's own figures: orthogonal residuals to the curve, R² of the contour plane.
     let mut curve_abs = 0.0f32;
+    let distance_mm = r.curve.distance_fn();
     for p in r.contour.iter() {
-        curve_abs += r.curve.distance_mm(uv(p));
+        curve_abs += distance_mm(uv(p));
     }
     let fit = FitMetrics {
         rmse_mm: contour_rms(&r.contour, &r.curve),
