@@ -108,7 +108,7 @@ pub fn fit_surface_local<I: Iterator<Item = [f32; 3]> + Clone>(
     local: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, FitMetrics), Error> {
-    let (surface, n, mean_height_mm) = solve_surface(local.clone(), frame)?;
+    let (surface, n, mean_height_mm, _) = solve_surface(local.clone(), frame)?;
     with_metrics(surface, local, n, mean_height_mm)
 }
 
@@ -148,7 +148,7 @@ pub fn fit_surface_only_local<I: Iterator<Item = [f32; 3]> + Clone>(
     local: I,
     frame: &Frame,
 ) -> Result<QuadricSurface, Error> {
-    solve_surface(local, frame).map(|(surface, _, _)| surface)
+    solve_surface(local, frame).map(|(surface, _, _, _)| surface)
 }
 
 /// [`fit_surface_only_local`] that also returns the scale its normal equations used (the
@@ -158,10 +158,7 @@ pub fn fit_surface_only_local_scaled<I: Iterator<Item = [f32; 3]> + Clone>(
     local: I,
     frame: &Frame,
 ) -> Result<(QuadricSurface, f32), Error> {
-    let (n, s, _) = spread(local.clone())?;
-    let (surface, got, _) = solve_at_scale(local, frame, s)?;
-    debug_assert_eq!(got, n);
-    Ok((surface, s))
+    solve_surface(local, frame).map(|(surface, _, _, scale_mm)| (surface, scale_mm))
 }
 
 /// [`fit_surface_only_local`] in one pass: the normal equations are scaled by `scale_mm` (an
@@ -187,16 +184,17 @@ pub fn refit_surface_local<I: Iterator<Item = [f32; 3]> + Clone>(
     with_metrics(surface, local, n, mean_height_mm)
 }
 
-/// The least-squares quadric over `frame`, the number of points and their mean height
-/// (`frame` z, mm): two passes (count and RMS radius for scaling, then the normal equations).
+/// The least-squares quadric over `frame`, the number of points, their mean height (`frame`
+/// z, mm) and the scale of the normal equations (their RMS radius, mm): two passes (count
+/// and RMS radius for scaling, then the normal equations).
 fn solve_surface<I: Iterator<Item = [f32; 3]> + Clone>(
     local: I,
     frame: &Frame,
-) -> Result<(QuadricSurface, u32, f32), Error> {
+) -> Result<(QuadricSurface, u32, f32, f32), Error> {
     let (n, s, mean_height_mm) = spread(local.clone())?;
     let (surface, got, _) = solve_at_scale(local, frame, s)?;
     debug_assert_eq!(got, n);
-    Ok((surface, n, mean_height_mm))
+    Ok((surface, n, mean_height_mm, s))
 }
 
 /// Pass 1 of [`solve_surface`]: the number of points, their RMS radius from the frame's axis

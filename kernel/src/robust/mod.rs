@@ -210,13 +210,17 @@ impl Curve {
     /// Orthogonal distance from a point to the curve, mm, as a function: an ellipse's
     /// rotation is worked out once for all the points measured with it.
     fn distance_fn(&self) -> impl Fn([f32; 2]) -> f32 {
+        enum Prepared {
+            Ellipse(ellipse::PreparedEllipse),
+            Circle(Circle2),
+        }
         let prepared = match *self {
-            Curve::Ellipse(e) => Ok(e.prepared()),
-            Curve::Circle(c) => Err(c),
+            Curve::Ellipse(e) => Prepared::Ellipse(e.prepared()),
+            Curve::Circle(c) => Prepared::Circle(c),
         };
         move |p| match &prepared {
-            Ok(e) => e.distance_mm(p),
-            Err(c) => c.distance_mm(p),
+            Prepared::Ellipse(e) => e.distance_mm(p),
+            Prepared::Circle(c) => c.distance_mm(p),
         }
     }
     fn normaliser(&self) -> Normaliser {
