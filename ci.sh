@@ -31,6 +31,8 @@ check() {
     cargo fmt --all -- --check
     log "check: clippy (host, all targets)"
     cargo clippy --workspace --all-targets --locked -- -D warnings
+    log "check: clippy (host with the development feature trace)"
+    cargo clippy -p mouthpose --features trace --locked -- -D warnings
     log "check: clippy (kernel on $MCU_TARGET, no default features, and with all features)"
     cargo clippy -p mouthpose-kernel --target "$MCU_TARGET" --no-default-features --locked -- -D warnings
     cargo clippy -p mouthpose-kernel --target "$MCU_TARGET" --no-default-features --features defmt,serde,wire --locked -- -D warnings

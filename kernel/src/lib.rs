@@ -37,6 +37,8 @@
 //! - `defmt`: `defmt::Format` for public types.
 //! - `serde`: `Serialize`/`Deserialize` for configuration, estimates and errors.
 //! - `wire` (default): the `wire` and `service` modules; implies `serde`, adds `postcard`.
+//! - `trace` (development only; implies `std`): the robust mode prints each cue's normal to
+//!   stderr as `TRACE <cue> <x> <y> <z>` lines (`scripts/diag/candidates.py` reads them).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -44,6 +46,23 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 // Small fixed-size numerics read better with explicit axis indices.
 #![allow(clippy::needless_range_loop)]
+
+/// `trace_normal!("cue", normal)`: with the `trace` feature, one `TRACE cue x y z` line on
+/// stderr (a unit normal, camera frame); without it, nothing: the argument is wrapped in a
+/// closure that is never called, so its variables count as used and nothing is evaluated.
+#[cfg(feature = "trace")]
+macro_rules! trace_normal {
+    ($cue:expr, $normal:expr) => {{
+        let n: [f32; 3] = $normal;
+        std::eprintln!("TRACE {} {} {} {}", $cue, n[0], n[1], n[2]);
+    }};
+}
+#[cfg(not(feature = "trace"))]
+macro_rules! trace_normal {
+    ($cue:expr, $normal:expr) => {
+        let _ = || -> [f32; 3] { $normal };
+    };
+}
 
 pub mod camera;
 pub mod error;

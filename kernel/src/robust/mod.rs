@@ -768,6 +768,8 @@ fn partial_estimate(
     let w_c = plane.mean_depth_mm(along, across) + contour.edge_offset_mm;
     let centre = f.to_camera([centre2[0], centre2[1], w_c]);
     let inner_normal = towards_camera(f.dir_to_camera(plane.normal_local), centre);
+    trace_normal!("inner", inner_normal);
+    trace_normal!("outer", outer_normal);
     flags |= QualityFlags::PARTIAL_CONTOUR | QualityFlags::NO_CURVE_FIT;
     let normal = if angle_between_rad(outer_normal, inner_normal) > INNER_OUTER_MAX_RAD {
         flags |= QualityFlags::INCONSISTENT;
@@ -896,6 +898,10 @@ fn open_estimate(
     let outer_normal = outer_border(cells, a, None)
         .filter(|o| border_is_around_opening(o, centre2, &r.contour, flags))
         .and_then(|o| o.normal);
+    trace_normal!("inner", inner_normal);
+    if let Some(o) = outer_normal {
+        trace_normal!("outer", o);
+    }
     // Two estimates of the mouth's facing: the inner contour's plane and the outer lip
     // border's. The outer border lies on the skin and sees past the lips' own asymmetry and
     // the silhouette of a near lip that hides the true edge; it is the better one for a
@@ -1041,6 +1047,7 @@ fn closed_estimate(
         normal = o.normal;
         coverage = o.coverage;
         if let Some(n) = o.normal {
+            trace_normal!("outer", n);
             if lips_behind_border(cells, a, n, o.offset_mm) {
                 flags |= QualityFlags::INCONSISTENT;
                 // Without an occluder, the points at or behind the border's plane (the border

@@ -57,10 +57,13 @@ const SKIN_SCORE_FACTOR: f32 = 0.45;
 #[inline(never)]
 pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let c = e.pose.centre_mm;
+    trace_normal!("lips", e.pose.normal);
+    trace_normal!("x_axis", e.pose.x_axis);
     let Some(skin) = ring.plane_near(c[2]) else {
         return e;
     };
     let n = towards_camera(skin.plane.normal, c);
+    trace_normal!("skin", n);
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
         // They agree: the blend.
