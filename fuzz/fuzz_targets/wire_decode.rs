@@ -8,7 +8,8 @@
 //! - a message that decodes re-encodes (never longer than it came), and
 //!   decode -> encode -> decode -> encode gives the same frame bytes both times and the same
 //!   message (decode-encode-decode is the identity);
-//! - an undecodable message is typed: `UnknownTag` exactly when its tag is unknown;
+//! - an undecodable message is typed: `MessageTooLong` exactly when it is longer than
+//!   `MAX_MESSAGE_BYTES`, else `UnknownTag` exactly when its tag is unknown;
 //! - chunk payloads: delta-coded points re-pack to the same points; depth runs stay inside the
 //!   image, in pieces of at most `RUN_PIECE_PIXELS`, and add up to the pixel count returned;
 //! - the accumulator reports exactly the frames and losses of a plain reference splitter (split
@@ -21,7 +22,7 @@ use mouthpose_kernel::wire::rows::RUN_PIECE_PIXELS;
 use mouthpose_kernel::wire::{
     self, decode_device, decode_host, encode_device, encode_host, message_tag, DepthRowData,
     DeviceMsg, Feed, FrameAccumulator, HostMsg, PointData, WireError, DEVICE_MSG_TAGS,
-    HOST_MSG_TAGS, MAX_FRAME_BYTES,
+    HOST_MSG_TAGS, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES,
 };
 
 /// The message bytes inside a complete frame (delimiter included), by the kernel's unframe.
@@ -138,6 +139,7 @@ fn check_message(m: &[u8]) {
             assert!(t >= HOST_MSG_TAGS);
         }
         Err(WireError::Malformed) => assert!(tag.is_none_or(|t| t < HOST_MSG_TAGS)),
+        Err(WireError::MessageTooLong) => assert!(m.len() > MAX_MESSAGE_BYTES),
         Err(e) => panic!("host decode: untyped error {e:?}"),
     }
     match decode_device(m) {
@@ -147,6 +149,7 @@ fn check_message(m: &[u8]) {
             assert!(t >= DEVICE_MSG_TAGS);
         }
         Err(WireError::Malformed) => assert!(tag.is_none_or(|t| t < DEVICE_MSG_TAGS)),
+        Err(WireError::MessageTooLong) => assert!(m.len() > MAX_MESSAGE_BYTES),
         Err(e) => panic!("device decode: untyped error {e:?}"),
     }
 }

@@ -433,6 +433,10 @@ pub fn message_tag(message: &[u8]) -> Option<u32> {
 }
 
 fn decode<'a, T: Deserialize<'a>>(message: &'a [u8], tags: u32) -> Result<T, WireError> {
+    // What the encoder refuses the decoder refuses too: every decoded message re-encodes.
+    if message.len() > MAX_MESSAGE_BYTES {
+        return Err(WireError::MessageTooLong);
+    }
     let tag = message_tag(message).ok_or(WireError::Malformed)?;
     if tag >= tags {
         return Err(WireError::UnknownTag(tag));
@@ -456,11 +460,20 @@ pub fn encode_device(msg: &DeviceMsg<'_>, out: &mut [u8]) -> Result<usize, WireE
 
 /// Decodes a host message from its bytes (a [`Feed::Frame`]'s `message`); chunk payloads are
 /// borrowed from `message` and checked when iterated.
+///
+/// # Errors
+/// [`WireError::MessageTooLong`] for more than [`MAX_MESSAGE_BYTES`] (no frame the
+/// [`FrameAccumulator`] delivers is: a message the encoder would refuse is refused here too),
+/// [`WireError::UnknownTag`] for a tag past the host messages', [`WireError::Malformed`]
+/// otherwise.
 pub fn decode_host(message: &[u8]) -> Result<HostMsg<'_>, WireError> {
     decode(message, HOST_MSG_TAGS)
 }
 
 /// Decodes a device message from its bytes (a [`Feed::Frame`]'s `message`).
+///
+/// # Errors
+/// As [`decode_host`], for the device messages' tags.
 pub fn decode_device(message: &[u8]) -> Result<DeviceMsg<'_>, WireError> {
     decode(message, DEVICE_MSG_TAGS)
 }

@@ -917,6 +917,35 @@ fn point_frames_carry_every_point_in_order() {
     assert_eq!(bytes_per_masked_pixel(3, 2), Some(1.5));
 }
 
+/// A message longer than the encoder accepts is refused by the decoder too, even when its
+/// postcard bytes are well formed (found by the `wire_decode` fuzz target: a 1,600-byte
+/// message decoded, then would not re-encode). The accumulator never delivers one.
+#[test]
+fn over_long_messages_do_not_decode() {
+    let big = [1u8; MAX_CHUNK_DATA_BYTES + 100];
+    let msg = HostMsg::DepthRowsChunk {
+        seq: 1,
+        chunk: 0,
+        rows: DepthRowData::from_bytes(&big),
+    };
+    let mut raw = [0u8; 2 * MAX_FRAME_BYTES];
+    let n = postcard::to_slice(&msg, &mut raw).unwrap().len();
+    assert!(n > MAX_MESSAGE_BYTES);
+    assert_eq!(decode_host(&raw[..n]), Err(WireError::MessageTooLong));
+    assert_eq!(decode_device(&raw[..n]), Err(WireError::MessageTooLong));
+    // At the limit a well-formed message still decodes.
+    let header = n - big.len();
+    let at_limit = MAX_MESSAGE_BYTES - header - 1;
+    let msg = HostMsg::DepthRowsChunk {
+        seq: 1,
+        chunk: 0,
+        rows: DepthRowData::from_bytes(&big[..at_limit]),
+    };
+    let n = postcard::to_slice(&msg, &mut raw).unwrap().len();
+    assert!(n <= MAX_MESSAGE_BYTES, "{n}");
+    assert_eq!(decode_host(&raw[..n]), Ok(msg));
+}
+
 #[test]
 fn wire_error_display_is_informative() {
     let s = std::format!("{}", WireError::UnknownTag(9));
