@@ -9,6 +9,15 @@
 //! only: per pixel the distance along its column to the nearest masked pixel (a sweep down and
 //! one up), then per output row the lower envelope of the columns' parabolas (Felzenszwalb and
 //! Huttenlocher's distance transform).
+//!
+//! A mask that leaks (a strip of face from the mouth out to the background, a segmenter's
+//! common failure) would give a ring along both sides of the strip, over the chin or the cheek,
+//! whose plane is 7-10° off the mouth's. Where more than [`LEAK_MIN_FRACTION`] of the masked
+//! pixels lie [`LEAK_BEHIND_MM`] or more behind their median depth, the ring is kept only
+//! within [`LEAK_RING_REACH_MM`] plus the ring's outer radius of the mouth's place in the image
+//! ([`leak_centre_px`]). Measured (tenth session, `docs/DEVELOPING.md`): on 57 leaking masks of
+//! three sets the robust mode's mean error went 12.95 -> 6.18° (closed), 8.39 -> 3.58
+//! (half-open) and 3.87 -> 2.33 (open); no other scene changed.
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -35,6 +44,82 @@ pub const DEFAULT_RING: RingSpec = RingSpec {
     outer_mm: 10.0,
     row_step: 2,
 };
+
+/// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
+/// more behind the median depth of them all (on the synthetic sets a leak's background is
+/// 15-40 % of the mask; no clean, eroded, dilated or spoon mask has any so far behind).
+pub const LEAK_MIN_FRACTION: f32 = 0.05;
+/// How far behind the masked pixels' median depth a masked pixel is background, mm (an
+/// opening's cavity lies 15-40 mm behind the lips, a wall 0.4-1 m behind the face).
+pub const LEAK_BEHIND_MM: f32 = 150.0;
+/// The window of the mean shift that finds the mouth in a leaking mask, radius in mm.
+pub const LEAK_WINDOW_MM: f32 = 20.0;
+/// Mean-shift steps (each one pass over the masked pixels).
+pub const LEAK_MEAN_SHIFT_STEPS: usize = 8;
+/// In a leaking mask, ring pixels farther than this plus the ring's outer radius from the
+/// mouth's place are left out, mm. Measured on the leaking masks of two development sets
+/// (mean degrees, closed / half-open / open): 15 mm 5.6 / 4.1 / 2.9, 20 mm 5.5 / 4.1 / 2.6,
+/// 25 mm 6.1 / 4.2 / 2.8; without a reach 16.1 / 6.6 / 3.2 (the ring lost: the kernel's
+/// bins sat behind the face) or 11.9 / 8.4 / 5.8 (the bins placed round the face, the ring
+/// along the whole strip).
+pub const LEAK_RING_REACH_MM: f32 = 20.0;
+
+/// Where the mouth lies in the image when the mask leaks to the background, pixel
+/// coordinates `[u, v]`; `None` when it does not leak ([`LEAK_MIN_FRACTION`]). `z_mm` is the
+/// masked pixels' median depth. The mask's face part (masked, not [`LEAK_BEHIND_MM`] behind
+/// `z_mm`) pixel farthest from the background part's centroid is the far end of the mask from
+/// where it reached the background: the mouth, or its far corner. [`LEAK_MEAN_SHIFT_STEPS`]
+/// steps of a mean shift over the face part (window [`LEAK_WINDOW_MM`]) move it into the
+/// mouth, not far enough to enter the strip.
+pub fn leak_centre_px(
+    depth: &DepthImage,
+    mask: &MaskImage,
+    intrinsics: &Intrinsics,
+    z_mm: f32,
+) -> Option<[f32; 2]> {
+    let w = mask.width as usize;
+    let far_units = (z_mm + LEAK_BEHIND_MM) / intrinsics.depth_unit_mm;
+    let (mut measured, mut far) = (0usize, 0usize);
+    let (mut far_u, mut far_v) = (0.0f64, 0.0f64);
+    let mut face: Vec<[f32; 2]> = Vec::new();
+    crate::run::masked_runs(&mask.data, w, |v, a, b| {
+        for (u, &d) in (a..b).zip(&depth.data[v * w + a..v * w + b]) {
+            measured += usize::from(d != 0);
+            if f32::from(d) > far_units {
+                far += 1;
+                far_u += u as f64;
+                far_v += v as f64;
+            } else {
+                face.push([u as f32, v as f32]);
+            }
+        }
+    });
+    if far == 0 || (far as f32) <= LEAK_MIN_FRACTION * measured as f32 {
+        return None;
+    }
+    let background = [(far_u / far as f64) as f32, (far_v / far as f64) as f32];
+    let d2 = |p: [f32; 2], q: [f32; 2]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+    let mut centre = *face
+        .iter()
+        .fold(None, |best: Option<&[f32; 2]>, p| match best {
+            Some(b) if d2(*b, background) >= d2(*p, background) => Some(b),
+            _ => Some(p),
+        })?;
+    let window2 = (LEAK_WINDOW_MM * intrinsics.fx_px / z_mm).powi(2);
+    for _ in 0..LEAK_MEAN_SHIFT_STEPS {
+        let (mut su, mut sv, mut n) = (0.0f64, 0.0f64, 0usize);
+        for p in face.iter().filter(|p| d2(**p, centre) <= window2) {
+            su += f64::from(p[0]);
+            sv += f64::from(p[1]);
+            n += 1;
+        }
+        if n == 0 {
+            break;
+        }
+        centre = [(su / n as f64) as f32, (sv / n as f64) as f32];
+    }
+    Some(centre)
+}
 
 /// The ring as a mask (nonzero = ring pixel, only where the depth frame has a measurement) of
 /// the frame's size; all zero when the mask is empty or has no measured pixel.
@@ -119,6 +204,11 @@ pub fn ring_runs(
     // offset² + column distance²), by the lower envelope of parabolas (Felzenszwalb and
     // Huttenlocher): O(columns) per row.
     let (inner2, outer2) = (inner * inner, outer * outer);
+    // A leaking mask: only the ring near the mouth.
+    let near = leak_centre_px(depth, mask, intrinsics, z_mm).map(|c| {
+        let r = LEAK_RING_REACH_MM * px_per_mm + outer;
+        (c, r * r)
+    });
     let step = usize::from(spec.row_step.max(1));
     // Columns with no masked pixel within reach lie beyond the ring: a large finite value.
     let beyond = 4.0 * (far * far) as f32 + 4.0 * (bw * bw) as f32;
@@ -134,7 +224,11 @@ pub fn ring_runs(
         let (mrow, drow) = (&mask.data[i0..i0 + bw], &depth.data[i0..i0 + bw]);
         let mut start = None;
         for (u, &d2) in d.iter().enumerate() {
-            let inside = d2 > inner2 && d2 <= outer2 && mrow[u] == 0 && drow[u] != 0;
+            let near_mouth = near.is_none_or(|(c, r2)| {
+                let (du, dv) = ((u0 + u) as f32 - c[0], (v0 + r) as f32 - c[1]);
+                du * du + dv * dv <= r2
+            });
+            let inside = near_mouth && d2 > inner2 && d2 <= outer2 && mrow[u] == 0 && drow[u] != 0;
             match (inside, start) {
                 (true, None) => start = Some(u),
                 (false, Some(a)) => {
@@ -295,6 +389,79 @@ mod tests {
         });
         let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
         assert!(assert_exact_band(&mask, &ring) > 1000);
+    }
+
+    /// A mouth (an ellipse 80 x 28 px at (80, 100), 200 mm away: 2 px per mm) whose mask leaks
+    /// along a 10 px strip to the right, onto a wall 1 m away from u = 200 on, ending in a blob.
+    fn leaking_frame(wall_from_u: u32) -> (Intrinsics, DepthImage, MaskImage) {
+        let in_mouth = |u: u32, v: u32| {
+            ((u as f32 - 80.0) / 40.0).powi(2) + ((v as f32 - 100.0) / 14.0).powi(2) <= 1.0
+        };
+        let in_strip = |u: u32, v: u32| (80..240).contains(&u) && (95..105).contains(&v);
+        let in_blob =
+            |u: u32, v: u32| (u as f32 - 240.0).powi(2) + (v as f32 - 100.0).powi(2) <= 144.0;
+        let (k, mut depth, mask) = flat_frame(300, 200, |u, v| {
+            in_mouth(u, v) || in_strip(u, v) || in_blob(u, v)
+        });
+        for (i, d) in depth.data.iter_mut().enumerate() {
+            let (u, v) = (i as u32 % 300, i as u32 / 300);
+            if mask.data[i] != 0 && u >= wall_from_u && !in_mouth(u, v) {
+                *d = 10_000;
+            }
+        }
+        (k, depth, mask)
+    }
+
+    /// In a leaking mask the ring is only the part near the mouth: none along the strip's far
+    /// part, the mouth's far corner still in it.
+    #[test]
+    fn a_leaking_mask_keeps_the_ring_near_the_mouth() {
+        let (k, depth, mask) = leaking_frame(200);
+        let c = leak_centre_px(&depth, &mask, &k, 200.0).expect("a leak");
+        assert!(
+            ((c[0] - 80.0) / 40.0).powi(2) + ((c[1] - 100.0) / 14.0).powi(2) <= 1.0,
+            "the mouth's place {c:?} is not in the mouth"
+        );
+        let reach_px = LEAK_RING_REACH_MM * 2.0 + DEFAULT_RING.outer_mm * 2.0;
+        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        let mut far_corner = 0;
+        for (i, _) in ring.iter().enumerate().filter(|(_, r)| **r != 0) {
+            let (u, v) = ((i % 300) as f32, (i / 300) as f32);
+            let d = ((u - c[0]).powi(2) + (v - c[1]).powi(2)).sqrt();
+            assert!(
+                d <= reach_px + 1e-3,
+                "ring pixel ({u}, {v}) {d} px from the mouth"
+            );
+            assert!(u < 170.0, "ring along the strip at ({u}, {v})");
+            far_corner += usize::from(u < 40.0);
+        }
+        assert!(far_corner > 50, "{far_corner}");
+        // The same mask on a face without the wall (no leak) has its ring along the strip.
+        let (k2, flat, _) = flat_frame(300, 200, |_, _| false);
+        let plain = ring_mask(&flat, &mask, &k2, EVERY_ROW);
+        assert!((0..200).any(|v| plain[v * 300 + 200] != 0));
+        assert!((0..200).all(|v| ring[v * 300 + 200] == 0));
+    }
+
+    /// Background under the leak fraction is no leak: the ring is the whole band.
+    #[test]
+    fn a_few_background_pixels_are_no_leak() {
+        // The wall only under the blob's far edge: about 1 % of the mask.
+        let (k, depth, mask) = leaking_frame(250);
+        let far = mask
+            .data
+            .iter()
+            .zip(&depth.data)
+            .filter(|(m, d)| **m != 0 && **d == 10_000)
+            .count();
+        let masked = mask.data.iter().filter(|m| **m != 0).count();
+        assert!(
+            far > 0 && (far as f32) < LEAK_MIN_FRACTION * masked as f32,
+            "{far} of {masked}"
+        );
+        assert_eq!(leak_centre_px(&depth, &mask, &k, 200.0), None);
+        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        assert!(assert_exact_band(&mask, &ring) > 3000);
     }
 
     /// A mask touching the frame's edges: the ring stops at them.

@@ -17,7 +17,7 @@ use crate::camera::{self, Intrinsics};
 use crate::error::{ConfigError, Error};
 use crate::estimate::{Estimate, Mode, PointCounts, Quality, QualityFlags};
 use crate::pose::angle_between_rad;
-use crate::skin::SkinRing;
+use crate::skin::{self, SkinRing};
 use crate::state::StatePolicy;
 use crate::voxel::{Anchor, Voxel, VoxelGrid};
 use crate::{paper, robust};
@@ -138,13 +138,30 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     }
 
     /// Places the skin ring's bins around the mouth points' mean, once per frame (one pass
-    /// over the grid's storage at the first ring point).
+    /// over the grid's storage at the first ring point). Where the points behind that mean
+    /// lie more than [`skin::BACKGROUND_BEHIND_MM`] behind it, they are background (a mask
+    /// leaking to the wall behind) and have dragged the mean behind the face: the bins go
+    /// round the points in front instead (a second pass, only when some voxel lies that far
+    /// behind the mean).
     fn place_skin(&mut self) {
-        if !self.skin.has_origin() {
-            if let Some(mean) = self.grid.mean_mm() {
-                self.skin.set_origin(mean);
+        if self.skin.has_origin() {
+            return;
+        }
+        let all = self.grid.means_around_mm(f32::INFINITY);
+        let Some(mean) = all.front_mm else {
+            return;
+        };
+        let far_behind = |z_mm: f32| z_mm - mean[2] > skin::BACKGROUND_BEHIND_MM;
+        let mut origin = mean;
+        if far_behind(all.deepest_mm) {
+            let split = self.grid.means_around_mm(mean[2]);
+            if let (Some(front), Some(behind)) = (split.front_mm, split.behind_mm) {
+                if far_behind(behind[2]) {
+                    origin = front;
+                }
             }
         }
+        self.skin.set_origin(origin);
     }
 
     /// Adds a run of skin-ring pixels `u_start..u_start + depth.len()` on `row`: pixels just
@@ -266,4 +283,55 @@ pub fn validate_config(config: &Config) -> Result<(), ConfigError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const INTRINSICS: Intrinsics = Intrinsics {
+        width: 848,
+        height: 480,
+        fx_px: 426.5,
+        fy_px: 426.5,
+        ppx_px: 424.25,
+        ppy_px: 240.5,
+        depth_unit_mm: 0.1,
+    };
+
+    /// A frame of 800 mouth points (a 40 x 20 mm patch at `z_mm`), `extra` more at
+    /// `extra_z_mm` (a cavity behind the lips, or a wall the mask leaked to), then one ring
+    /// row at `z_mm`: the ring's origin, points offered and dropped.
+    fn ring_origin(z_mm: f32, extra: u32, extra_z_mm: f32) -> (Option<[f32; 3]>, u32, u32) {
+        let mut est = Estimator::<[Voxel; 4096]>::new();
+        est.begin(&Config::default()).unwrap();
+        for i in 0..800u32 {
+            let (x, y) = ((i % 40) as f32 - 20.0, (i / 40) as f32 - 10.0);
+            est.push_point([x, y, z_mm]);
+        }
+        for i in 0..extra {
+            let (x, y) = ((i % 40) as f32 * 4.0, (i / 40) as f32 * 4.0 + 40.0);
+            est.push_point([x, y, extra_z_mm]);
+        }
+        let depth = [(z_mm * 10.0) as u16; 60];
+        est.push_skin_run(&INTRINSICS, 200, 400, &depth).unwrap();
+        let skin = est.skin();
+        (skin.origin_mm(), skin.offered(), skin.dropped())
+    }
+
+    #[test]
+    fn the_skin_bins_go_round_the_face_when_background_drags_the_mean() {
+        // A leak to a wall 1 m away, as many points as the mouth: the mean lies 350 mm behind
+        // the face; the bins go round the points in front and keep the ring.
+        let (origin, offered, dropped) = ring_origin(300.0, 800, 1000.0);
+        let o = origin.unwrap();
+        assert!((o[2] - 300.0).abs() < 0.01, "{o:?}");
+        assert_eq!((offered, dropped), (60, 0));
+        // A cavity 25 mm behind the lips: the bins stay round the mean of all the points.
+        let (origin, _, dropped) = ring_origin(300.0, 400, 325.0);
+        let o = origin.unwrap();
+        let mean_z = (800.0 * 300.0 + 400.0 * 325.0) / 1200.0;
+        assert!((o[2] - mean_z).abs() < 0.01, "{o:?}");
+        assert_eq!(dropped, 0);
+    }
 }

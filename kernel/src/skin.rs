@@ -13,8 +13,9 @@
 //! 480 bytes in all, inside the [`crate::pipeline::Estimator`]. Per pushed point: one
 //! subtraction, a bin index and ten additions. The bins span [`SPAN_MM`] around the
 //! [`SkinRing::set_origin`] point (the mouth points' mean, taken when the first ring point
-//! arrives, or that point itself when no mouth point came first); points outside the span are
-//! counted and dropped. Moments are taken relative to that origin, so `f32` sums of a few
+//! arrives, or the mean of the points in front of it when background drags it behind the face,
+//! [`BACKGROUND_BEHIND_MM`]; that first ring point itself when no mouth point came first);
+//! points outside the span are counted and dropped. Moments are taken relative to that origin, so `f32` sums of a few
 //! thousand points within 100 mm keep sub-micrometre means.
 
 use crate::fit::plane::Plane;
@@ -32,6 +33,15 @@ pub const SPAN_MM: f32 = BINS as f32 * BIN_MM;
 /// skin around the lips lies within 10-15 mm of their centre's depth; background, hair and a
 /// spoon beyond this are left out.
 pub const GATE_MM: f32 = 25.0;
+/// Mouth points behind their own mean by more than this on average are background, mm: the
+/// bins are then placed round the points in front. A mask that leaks to the background (a
+/// wall 0.7-1.35 m away) puts the mean 100-500 mm behind the face, outside the bins' span from
+/// the skin: the ring was lost in every leaking mask of the development sets. Far from what the
+/// mouth's own points do: an opening's cavity lies 15-40 mm behind the lips, and behind a spoon
+/// held close to the camera the points behind the mean are the face, 15-60 mm away (a rule on
+/// the points in front instead, 30 mm in front of the mean, took a spoon 45 mm in front for
+/// the face).
+pub const BACKGROUND_BEHIND_MM: f32 = 100.0;
 /// Fewest ring points a skin plane is fitted to.
 pub const MIN_POINTS: u32 = 30;
 /// The ring must go round the mouth, not be a strip along one side of it: its middle
@@ -135,6 +145,11 @@ impl SkinRing {
     /// Whether the bins are placed yet.
     pub fn has_origin(&self) -> bool {
         self.origin_mm.is_some()
+    }
+
+    /// Where the bins are placed (camera frame, mm); `None` before the first ring point.
+    pub fn origin_mm(&self) -> Option<[f32; 3]> {
+        self.origin_mm
     }
 
     /// Places the bins around `origin_mm` (camera frame, mm). Only the first call of a frame

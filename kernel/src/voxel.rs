@@ -114,6 +114,18 @@ pub struct GridStats {
     pub saturated: u32,
 }
 
+/// The grid's points split at a depth ([`VoxelGrid::means_around_mm`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeansAround {
+    /// Mean of the points in front of the depth (count-weighted voxel centroids), mm; `None`
+    /// when there are none.
+    pub front_mm: Option<[f32; 3]>,
+    /// Mean of the points at or behind it, mm; `None` when there are none.
+    pub behind_mm: Option<[f32; 3]>,
+    /// The deepest voxel centroid's camera z, mm; `-inf` for an empty grid.
+    pub deepest_mm: f32,
+}
+
 /// A fixed-capacity streaming voxel grid over storage `S` (an array `[Voxel; N]`, a
 /// `&mut [Voxel]` or, on a host, a `Vec<Voxel>`).
 #[derive(Debug, Clone)]
@@ -365,6 +377,13 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
     /// points stored so far), mm; `None` when empty. One pass over the storage, before or after
     /// [`VoxelGrid::finalize`].
     pub fn mean_mm(&self) -> Option<[f32; 3]> {
+        self.means_around_mm(f32::INFINITY).front_mm
+    }
+
+    /// [`VoxelGrid::mean_mm`] of the voxels in front of `depth_mm` (centroid's camera z below
+    /// it) and of those at or behind it, and the deepest centroid's depth, in one pass over the
+    /// storage.
+    pub fn means_around_mm(&self, depth_mm: f32) -> MeansAround {
         let cells = self.cells.as_ref();
         let (v, origin) = (self.voxel_mm, self.origin_mm);
         // Raw points (no down-sampling) fill the front; voxels are spread until finalized.
@@ -373,20 +392,31 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> VoxelGrid<S> {
         } else {
             &cells[..self.len]
         };
-        let (mut n, mut sum) = (0.0f32, [0.0f32; 3]);
+        let (mut n, mut sum) = ([0.0f32; 2], [[0.0f32; 3]; 2]);
+        let mut deepest_mm = f32::NEG_INFINITY;
         for c in occupied.iter().filter(|c| c.count > 0) {
             let w = f32::from(c.count);
-            for a in 0..3 {
-                let centroid = if v > 0.0 && !self.finalized {
+            let mut centroid = [0.0f32; 3];
+            for (a, x) in centroid.iter_mut().enumerate() {
+                *x = if v > 0.0 && !self.finalized {
                     origin[a] + f32::from(c.key[a]) * v + c.sum_mm[a] / w
                 } else {
                     c.sum_mm[a]
                 };
-                sum[a] += w * centroid;
             }
-            n += w;
+            deepest_mm = deepest_mm.max(centroid[2]);
+            let side = usize::from(!(centroid[2] < depth_mm));
+            for a in 0..3 {
+                sum[side][a] += w * centroid[a];
+            }
+            n[side] += w;
         }
-        (n > 0.0).then(|| [sum[0] / n, sum[1] / n, sum[2] / n])
+        let mean = |s: [f32; 3], n: f32| (n > 0.0).then(|| [s[0] / n, s[1] / n, s[2] / n]);
+        MeansAround {
+            front_mm: mean(sum[0], n[0]),
+            behind_mm: mean(sum[1], n[1]),
+            deepest_mm,
+        }
     }
 
     /// [`VoxelGrid::finalize`], handing out the cells mutably (the estimator reorders them).
@@ -621,6 +651,9 @@ mod tests {
             let mut g = VoxelGrid::from_storage([Voxel::EMPTY; 1024]);
             g.reset(voxel_mm, Anchor::World).unwrap();
             assert_eq!(g.mean_mm(), None);
+            let empty = g.means_around_mm(300.0);
+            assert_eq!((empty.front_mm, empty.behind_mm), (None, None));
+            assert_eq!(empty.deepest_mm, f32::NEG_INFINITY);
             pts.iter().for_each(|p| g.push(*p));
             for stage in ["before", "after"] {
                 let m = g.mean_mm().expect("points");
@@ -630,6 +663,27 @@ mod tests {
                         "{voxel_mm} {stage}: {m:?} {want:?}"
                     );
                 }
+                // Split at 313 mm: the means of the points in front and behind, the deepest.
+                let split = g.means_around_mm(313.0);
+                for (side, got) in [(true, split.front_mm), (false, split.behind_mm)] {
+                    let part: Vec<&[f32; 3]> =
+                        pts.iter().filter(|p| (p[2] < 313.0) == side).collect();
+                    let k = part.len() as f32;
+                    let mean = [0, 1, 2].map(|a| part.iter().map(|p| p[a]).sum::<f32>() / k);
+                    let got = got.expect("points on both sides");
+                    if voxel_mm <= 1.0 {
+                        for a in 0..3 {
+                            assert!(
+                                (got[a] - mean[a]).abs() < 1e-3,
+                                "{voxel_mm} {stage} {side}: {got:?} {mean:?}"
+                            );
+                        }
+                    } else {
+                        // 3 mm voxels straddle the split: a voxel's points go with its centroid.
+                        assert_eq!(got[2] < 313.0, side, "{voxel_mm} {stage}: {got:?}");
+                    }
+                }
+                assert!((split.deepest_mm - 316.0).abs() <= 1.0, "{split:?}");
                 g.finalize();
             }
         }
