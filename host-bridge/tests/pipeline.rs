@@ -717,6 +717,47 @@ fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
     }
 }
 
+/// A mask that leaks to the background keeps a skin ring, the part near the mouth: the
+/// kernel's ring bins go round the face, not round the mean the background drags 100-500 mm
+/// behind it (`skin::BACKGROUND_BEHIND_MM`), and the host leaves out the ring along the leak
+/// (`skin_ring::leak_centre_px`). Leaking masks of dev-4a (seed 2027) whose estimates were
+/// 4.5-44 deg off without a ring (12.3, 14.8, 27.3; 43.6, 14.8; 4.5): measured 1.9-4.6 deg,
+/// their skin planes 1.9-4.6 deg off the truth.
+#[test]
+fn a_leaking_mask_keeps_the_skin_ring_near_the_mouth() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (state, index) in [
+        (SynthState::Closed, 6),
+        (SynthState::Closed, 12),
+        (SynthState::Closed, 13),
+        (SynthState::HalfOpen, 1),
+        (SynthState::HalfOpen, 9),
+        (SynthState::Open, 6),
+    ] {
+        let s = synth::generate(
+            &SceneSpec::for_cell(state, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
+            synth::scene_seed(2027, state, Perturb::PoorSeg, index),
+        );
+        let name = format!("2027 {state:?} {index}");
+        assert_eq!(s.truth.perturbations, ["poor_seg:leak"], "{name}");
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let mut est = fed(&s, &cfg, Some(DEFAULT_RING)).unwrap();
+        let e = est.finish().unwrap_or_else(|e| panic!("{name}: {e}"));
+        let truth = f3(s.truth.normal);
+        let skin = est
+            .skin()
+            .plane_near(e.pose.centre_mm[2])
+            .unwrap_or_else(|| panic!("{name}: no skin plane"));
+        let skin_off = deg(skin.plane.normal, truth).min(180.0 - deg(skin.plane.normal, truth));
+        assert!(skin_off < 6.0, "{name}: skin plane {skin_off:.1} deg off");
+        let off = deg(e.pose.normal, truth);
+        assert!(off < 6.0, "{name}: {off:.1} deg off");
+    }
+}
+
 /// The inner contour follows the edge of both lips. The lower lip is the fuller one: its
 /// crest stands higher above its inner edge, and with the upper lip's crest drop its traced
 /// points stopped on its rising flank, 0.5-0.7 mm in front of the edge while the upper lip's
