@@ -16,8 +16,8 @@
 //! pixels lie [`LEAK_BEHIND_MM`] or more behind their median depth, the ring is kept only
 //! within [`LEAK_RING_REACH_MM`] plus the ring's outer radius of the mouth's place in the image
 //! ([`leak_centre_px`]). Measured (tenth session, `docs/DEVELOPING.md`): on 57 leaking masks of
-//! three sets the robust mode's mean error went 12.95 -> 6.18° (closed), 8.39 -> 3.58
-//! (half-open) and 3.87 -> 2.33 (open); no other scene changed.
+//! three sets the robust mode's mean error went 12.95 -> 6.19° (closed), 8.39 -> 3.58
+//! (half-open) and 3.87 -> 2.33 (open); no other mask's ring changed.
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -46,8 +46,9 @@ pub const DEFAULT_RING: RingSpec = RingSpec {
 };
 
 /// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
-/// more behind the median depth of them all (on the synthetic sets a leak's background is
-/// 15-40 % of the mask; no clean, eroded, dilated or spoon mask has any so far behind).
+/// more behind the median depth of them all. Of the 149 leaking masks of the tenth session's
+/// sets 142 have 5-50 % there (the other 7 reach no background that far); of 661 clean,
+/// eroded, dilated and spoon masks the most is 3.5 % (a dilated mask at the face's edge).
 pub const LEAK_MIN_FRACTION: f32 = 0.05;
 /// How far behind the masked pixels' median depth a masked pixel is background, mm (an
 /// opening's cavity lies 15-40 mm behind the lips, a wall 0.4-1 m behind the face).
@@ -57,11 +58,11 @@ pub const LEAK_WINDOW_MM: f32 = 20.0;
 /// Mean-shift steps (each one pass over the masked pixels).
 pub const LEAK_MEAN_SHIFT_STEPS: usize = 8;
 /// In a leaking mask, ring pixels farther than this plus the ring's outer radius from the
-/// mouth's place are left out, mm. Measured on the leaking masks of two development sets
-/// (mean degrees, closed / half-open / open): 15 mm 5.6 / 4.1 / 2.9, 20 mm 5.5 / 4.1 / 2.6,
-/// 25 mm 6.1 / 4.2 / 2.8; without a reach 16.1 / 6.6 / 3.2 (the ring lost: the kernel's
-/// bins sat behind the face) or 11.9 / 8.4 / 5.8 (the bins placed round the face, the ring
-/// along the whole strip).
+/// mouth's place are left out, mm. Measured on the 47 leaking masks of leak-10a
+/// (`docs/DEVELOPING.md`; mean degrees, closed / half-open / open): 20 mm 5.5 / 4.1 / 2.6,
+/// 25 mm 6.1 / 4.2 / 2.8, 15 mm (with a 15 mm window) 5.6 / 4.1 / 2.9; without a reach 16.1 /
+/// 6.6 / 3.2 (the ring lost: the kernel's bins sat behind the face) or 11.9 / 8.4 / 5.8 (the
+/// bins placed round the face, the ring along the whole strip).
 pub const LEAK_RING_REACH_MM: f32 = 20.0;
 
 /// Where the mouth lies in the image when the mask leaks to the background, pixel

@@ -148,6 +148,20 @@ pub fn deproject_run(
     Ok(valid)
 }
 
+/// D405-like intrinsics (848 x 480, 0.1 mm depth units) for the kernel's own tests.
+#[cfg(test)]
+pub(crate) fn test_d405() -> Intrinsics {
+    Intrinsics {
+        width: 848,
+        height: 480,
+        fx_px: 426.5,
+        fy_px: 426.5,
+        ppx_px: 424.25,
+        ppy_px: 240.5,
+        depth_unit_mm: D405_DEPTH_UNIT_MM,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

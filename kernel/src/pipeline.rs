@@ -289,16 +289,6 @@ pub fn validate_config(config: &Config) -> Result<(), ConfigError> {
 mod tests {
     use super::*;
 
-    const INTRINSICS: Intrinsics = Intrinsics {
-        width: 848,
-        height: 480,
-        fx_px: 426.5,
-        fy_px: 426.5,
-        ppx_px: 424.25,
-        ppy_px: 240.5,
-        depth_unit_mm: 0.1,
-    };
-
     /// A frame of 800 mouth points (a 40 x 20 mm patch at `z_mm`), `extra` more at
     /// `extra_z_mm` (a cavity behind the lips, or a wall the mask leaked to), then one ring
     /// row at `z_mm`: the ring's origin, points offered and dropped.
@@ -314,7 +304,8 @@ mod tests {
             est.push_point([x, y, extra_z_mm]);
         }
         let depth = [(z_mm * 10.0) as u16; 60];
-        est.push_skin_run(&INTRINSICS, 200, 400, &depth).unwrap();
+        est.push_skin_run(&camera::test_d405(), 200, 400, &depth)
+            .unwrap();
         let skin = est.skin();
         (skin.origin_mm(), skin.offered(), skin.dropped())
     }

@@ -15,8 +15,8 @@
 //! [`SkinRing::set_origin`] point (the mouth points' mean, taken when the first ring point
 //! arrives, or the mean of the points in front of it when background drags it behind the face,
 //! [`BACKGROUND_BEHIND_MM`]; that first ring point itself when no mouth point came first);
-//! points outside the span are counted and dropped. Moments are taken relative to that origin, so `f32` sums of a few
-//! thousand points within 100 mm keep sub-micrometre means.
+//! points outside the span are counted and dropped. Moments are taken relative to that origin,
+//! so `f32` sums of a few thousand points within 100 mm keep sub-micrometre means.
 
 use crate::fit::plane::Plane;
 use crate::geom::{is_finite3, sub, sym_eigen3, towards_camera};
@@ -40,7 +40,8 @@ pub const GATE_MM: f32 = 25.0;
 /// mouth's own points do: an opening's cavity lies 15-40 mm behind the lips, and behind a spoon
 /// held close to the camera the points behind the mean are the face, 15-60 mm away (a rule on
 /// the points in front instead, 30 mm in front of the mean, took a spoon 45 mm in front for
-/// the face).
+/// the face). Of 483 scenes without a leak in three sets, one moved: a dilated mask at the
+/// face's edge, 3.5 % background (2.02 -> 1.96°).
 pub const BACKGROUND_BEHIND_MM: f32 = 100.0;
 /// Fewest ring points a skin plane is fitted to.
 pub const MIN_POINTS: u32 = 30;

@@ -28,17 +28,7 @@ pub(crate) fn hex(bytes: &[u8]) -> String {
     s
 }
 
-pub(crate) fn d405() -> Intrinsics {
-    Intrinsics {
-        width: 848,
-        height: 480,
-        fx_px: 426.5,
-        fy_px: 426.5,
-        ppx_px: 424.25,
-        ppy_px: 240.5,
-        depth_unit_mm: 0.1,
-    }
-}
+pub(crate) use crate::camera::test_d405 as d405;
 
 /// The example estimate of the golden `Result` (round numbers so its f32 bytes read easily).
 fn example_estimate() -> Estimate {
