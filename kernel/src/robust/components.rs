@@ -5,13 +5,15 @@
 //! Voxels are linked to their 26 neighbours when both are *core* voxels (at least
 //! [`CORE_NEIGHBOURS`] occupied neighbours: flying pixels and sparse noise are not), by
 //! union-find over the key-sorted cells; a non-core voxel joins a core neighbour's component
-//! without linking two. The largest component is the face, unless it is a spoon that hides
-//! so much of the mouth that the lips left beside it are the smaller part: then the face is a
-//! large component behind it that it does not surround (`hidden_face`). Every other
-//! component of at least [`MIN_OCCLUDER_VOXELS`] voxels (and an eighth of the face's) whose centroid lies [`MIN_FRONT_MM`] in
-//! front of the face component's plane is an occluder and is moved to the end of the cloud, out of the
-//! slice the estimate works on. Components behind the face (the oral cavity seen through an
-//! opening) stay.
+//! without linking two. The largest component is the face, unless it is background far
+//! behind a component with more points (a mask leaking to a wall: there a voxel holds one
+//! pixel, on the face several; `background_behind`), or a spoon that hides so much of the
+//! mouth that the lips left beside it are the smaller part: then the face is a large
+//! component behind it, not background, that it does not surround (`hidden_face`). Every
+//! other component of at least [`MIN_OCCLUDER_VOXELS`] voxels (and an eighth of the face's)
+//! whose centroid lies [`MIN_FRONT_MM`] in front of the face component's plane is an occluder
+//! and is moved to the end of the cloud, out of the slice the estimate works on. Components
+//! behind the face (the oral cavity seen through an opening) stay.
 //!
 //! Bounded: at most [`MAX_CELLS`] voxels (larger clouds are left as they are), two sweeps over
 //! the key-sorted voxels with one pointer per neighbouring row. Stack: `MAX_CELLS * 2.125`
@@ -42,6 +44,9 @@ const HIDDEN_FACE_SHARE: f32 = 0.35;
 /// A component behind the face is surrounded by it when its centroid lies within this
 /// fraction of the face's RMS radius (in the face's plane) of the face's centroid.
 const ENCLOSED_OFFSET: f32 = 0.6;
+/// A component in front of background (see [`background_behind`]) must hold this share of
+/// the background component's voxels to be taken for the face.
+const BACKGROUND_FACE_SHARE: f32 = 0.1;
 /// Components examined by [`hidden_face`] at most (at most two can hold 35 % of the largest
 /// one's voxels and lie behind it in practice; the cap only bounds the work).
 const HIDDEN_CANDIDATES: usize = 4;
@@ -230,6 +235,61 @@ fn component_plane(cells: &[Voxel], cc: &Components<'_>, root: usize) -> Option<
     (fit.eigenvalues_mm2[1] >= MIN_FACE_SPREAD_MM2).then_some(fit)
 }
 
+/// When the largest component (in voxels) is background, the face: a component of at least
+/// [`BACKGROUND_FACE_SHARE`] of its voxels whose centroid lies more than
+/// [`crate::skin::BACKGROUND_BEHIND_MM`] in front of the largest one's and which holds more
+/// points. Far from the camera a voxel holds one pixel, on the face several (a 2 mm voxel at
+/// 1 m holds about one D405 pixel, at 300 mm about ten): a mask that leaks to a wall puts as
+/// many voxels on the wall as on the face or more, at 2 and 3 mm, and the face was then
+/// dropped as an occluder in front of the wall. A spoon or the cavity lies within 60 mm of the
+/// face, so this never looks at them.
+///
+/// Bounded: at most [`HIDDEN_CANDIDATES`] candidates, one pass over the cloud each, and one
+/// for the largest component's points; none unless a component's root voxel lies half that
+/// distance in front of the largest one's.
+fn background_behind(cells: &[Voxel], cc: &Components<'_>, largest: usize) -> Option<usize> {
+    let n = cells.len();
+    let min_size =
+        ((BACKGROUND_FACE_SHARE * cc.size(largest) as f32) as u32).max(MIN_OCCLUDER_VOXELS);
+    // Depths relative to one of the largest component's voxels (f32 sums of raw depths of a
+    // few thousand voxels at 1 m would lose the millimetres).
+    let z0 = cells[largest].centroid_mm()[2];
+    let depth_and_points = |r: usize| {
+        let (mut dz, mut k, mut points) = (0.0f32, 0u32, 0u32);
+        for c in cells.iter().enumerate().filter(|(i, _)| cc.root(*i) == r) {
+            dz += c.1.centroid_mm()[2] - z0;
+            k += 1;
+            points += u32::from(c.1.count());
+        }
+        (dz / k.max(1) as f32, points)
+    };
+    let mut largest_depth_points = None;
+    let mut best: Option<(usize, u32)> = None;
+    let mut examined = 0;
+    for r in 0..n {
+        if r == largest || cc.parent[r] >= 0 || cc.size(r) < min_size {
+            continue;
+        }
+        // A quick look first, at the two roots' own voxels (each lies within its component's
+        // depth, a face's 30-60 mm deep): a spoon or the cavity costs no pass.
+        if cells[r].centroid_mm()[2] - z0 > -0.5 * crate::skin::BACKGROUND_BEHIND_MM {
+            continue;
+        }
+        if examined == HIDDEN_CANDIDATES {
+            break;
+        }
+        examined += 1;
+        let (dz, points) = depth_and_points(r);
+        let (largest_dz, largest_points) =
+            *largest_depth_points.get_or_insert_with(|| depth_and_points(largest));
+        let in_front = largest_dz - dz > crate::skin::BACKGROUND_BEHIND_MM;
+        if in_front && points > largest_points && best.is_none_or(|b| points > b.1) {
+            best = Some((r, points));
+        }
+    }
+    best.map(|b| b.0)
+}
+
 /// When the largest component is an occluder in front of the face, the face (its root, and
 /// its centroid relative to the largest one's, mm): the largest
 /// component of at least [`HIDDEN_FACE_SHARE`] of the largest one's voxels whose centroid
@@ -271,7 +331,9 @@ fn hidden_face(
             k += 1;
         }
         let offset = scale(sum, 1.0 / k.max(1) as f32);
-        if !(dot(offset, front.normal) < -MIN_FRONT_MM) {
+        // Behind, but not so far behind as background is.
+        let behind_mm = -dot(offset, front.normal);
+        if !(behind_mm > MIN_FRONT_MM && behind_mm < crate::skin::BACKGROUND_BEHIND_MM) {
             continue;
         }
         let mut octants = 0u8;
@@ -344,6 +406,9 @@ fn split_occluders(cells: &mut [Voxel], bits: &mut Bits) -> usize {
     else {
         return n;
     };
+    // Background in the mask (a leak to the wall, one voxel per pixel there) can outnumber
+    // the face in voxels, not in points: then the face is the component in front.
+    let largest = background_behind(cells, &cc, largest).unwrap_or(largest);
     // The face component's plane: an occluder lies well in front of it (the two lips of an
     // open mouth, which may come apart at thin corners, lie in about one plane).
     let Some(largest_fit) = component_plane(cells, &cc, largest) else {
@@ -472,6 +537,40 @@ mod tests {
             .map(|(x, y)| [x as f32 + 0.5, y as f32 + 0.5, 300.5]);
         let cavity = (0..576).map(|i| [(i % 24) as f32 + 8.5, (i / 24) as f32 + 8.5, 320.5]);
         let mut cells = grid_of(ring.chain(cavity)).finalize().to_vec();
+        assert_eq!(drop_occluders(&mut cells, true), 1600);
+    }
+
+    #[test]
+    fn a_face_in_front_of_background_with_more_voxels_stays() {
+        // A leak to a wall: the face 30 x 20 mm at 300 mm, nine points per voxel; the wall 700
+        // mm behind, 60 x 40 mm of one point per voxel (more voxels, fewer points). Without
+        // the point count the wall was the face and the face an occluder in front of it.
+        let face = (0..600 * 9).map(|i| {
+            let k = i / 9;
+            let d = (i % 9) as f32 * 0.1;
+            [
+                (k % 30) as f32 + 0.1 + d,
+                (k / 30) as f32 + 0.1 + d,
+                300.1 + d,
+            ]
+        });
+        let wall = (0..2400).map(|i| [(i % 60) as f32 + 0.5, (i / 60) as f32 + 30.5, 1000.5]);
+        let mut cells = grid_of(face.chain(wall)).finalize().to_vec();
+        assert_eq!(cells.len(), 3000);
+        assert_eq!(drop_occluders(&mut cells, true), 3000);
+        // A plate 10 mm in front of a larger one is still an occluder even with more points
+        // per voxel: only background far behind gives way.
+        let face = (0..1600).map(|i| [(i % 40) as f32 + 0.5, (i / 40) as f32 + 0.5, 300.5]);
+        let spoon = (0..225 * 9).map(|i| {
+            let k = i / 9;
+            let d = (i % 9) as f32 * 0.1;
+            [
+                (k % 15) as f32 + 0.1 + d,
+                (k / 15) as f32 + 0.1 + d,
+                290.1 + d,
+            ]
+        });
+        let mut cells = grid_of(face.chain(spoon)).finalize().to_vec();
         assert_eq!(drop_occluders(&mut cells, true), 1600);
     }
 
