@@ -80,14 +80,23 @@ pub fn leak_centre_px(
 ) -> Option<[f32; 2]> {
     let w = mask.width as usize;
     let far_units = (z_mm + LEAK_BEHIND_MM) / intrinsics.depth_unit_mm;
-    let (mut measured, mut far) = (0usize, 0usize);
+    // First the test alone (most masks do not leak: no buffer for them), then the two parts.
+    let (mut masked, mut measured, mut far) = (0usize, 0usize, 0usize);
+    crate::run::masked_runs(&mask.data, w, |v, a, b| {
+        masked += b - a;
+        for &d in &depth.data[v * w + a..v * w + b] {
+            measured += usize::from(d != 0);
+            far += usize::from(f32::from(d) > far_units);
+        }
+    });
+    if (far as f32) <= LEAK_MIN_FRACTION * measured as f32 {
+        return None;
+    }
     let (mut far_u, mut far_v) = (0.0f64, 0.0f64);
-    let mut face: Vec<[f32; 2]> = Vec::new();
+    let mut face: Vec<[f32; 2]> = Vec::with_capacity(masked - far);
     crate::run::masked_runs(&mask.data, w, |v, a, b| {
         for (u, &d) in (a..b).zip(&depth.data[v * w + a..v * w + b]) {
-            measured += usize::from(d != 0);
             if f32::from(d) > far_units {
-                far += 1;
                 far_u += u as f64;
                 far_v += v as f64;
             } else {
@@ -95,9 +104,6 @@ pub fn leak_centre_px(
             }
         }
     });
-    if far == 0 || (far as f32) <= LEAK_MIN_FRACTION * measured as f32 {
-        return None;
-    }
     let background = [(far_u / far as f64) as f32, (far_v / far as f64) as f32];
     let d2 = |p: [f32; 2], q: [f32; 2]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
     let mut centre = *face

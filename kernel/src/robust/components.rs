@@ -540,20 +540,22 @@ mod tests {
         assert_eq!(drop_occluders(&mut cells, true), 1600);
     }
 
+    /// `w x h` voxels of 1 mm from `[x0, x0, z]` on, nine points in each (a near surface: a
+    /// voxel holds several pixels).
+    fn dense_patch(w: u32, h: u32, x0: f32, z: f32) -> impl Iterator<Item = [f32; 3]> {
+        (0..w * h * 9).map(move |i| {
+            let k = i / 9;
+            let d = (i % 9) as f32 * 0.1;
+            [(k % w) as f32 + x0 + d, (k / w) as f32 + x0 + d, z + d]
+        })
+    }
+
     #[test]
     fn a_face_in_front_of_background_with_more_voxels_stays() {
         // A leak to a wall: the face 30 x 20 mm at 300 mm, nine points per voxel; the wall 700
         // mm behind, 60 x 40 mm of one point per voxel (more voxels, fewer points). Without
         // the point count the wall was the face and the face an occluder in front of it.
-        let face = (0..600 * 9).map(|i| {
-            let k = i / 9;
-            let d = (i % 9) as f32 * 0.1;
-            [
-                (k % 30) as f32 + 0.1 + d,
-                (k / 30) as f32 + 0.1 + d,
-                300.1 + d,
-            ]
-        });
+        let face = dense_patch(30, 20, 0.1, 300.1);
         let wall = (0..2400).map(|i| [(i % 60) as f32 + 0.5, (i / 60) as f32 + 30.5, 1000.5]);
         let mut cells = grid_of(face.chain(wall)).finalize().to_vec();
         assert_eq!(cells.len(), 3000);
@@ -561,15 +563,7 @@ mod tests {
         // A plate 10 mm in front of a larger one is still an occluder even with more points
         // per voxel: only background far behind gives way.
         let face = (0..1600).map(|i| [(i % 40) as f32 + 0.5, (i / 40) as f32 + 0.5, 300.5]);
-        let spoon = (0..225 * 9).map(|i| {
-            let k = i / 9;
-            let d = (i % 9) as f32 * 0.1;
-            [
-                (k % 15) as f32 + 0.1 + d,
-                (k / 15) as f32 + 0.1 + d,
-                290.1 + d,
-            ]
-        });
+        let spoon = dense_patch(15, 15, 0.1, 290.1);
         let mut cells = grid_of(face.chain(spoon)).finalize().to_vec();
         assert_eq!(drop_occluders(&mut cells, true), 1600);
     }
