@@ -601,10 +601,12 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
 
 /// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
-/// lips' centre, state and model; its normal is the skin plane's (flagged `skin_facing`), or
-/// the lips' and the skin's blended 0.7 / 0.3 (`SKIN_WEIGHT`), or, without a skin plane near
-/// the centre or with a disagreeing ring that a spoon lies in, the lips' own, bit for bit; in
-/// the paper mode the ring changes nothing at all.
+/// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
+/// corner axis by the state's tilt (flagged `skin_facing`), or the lips' and that turned
+/// normal blended with the state's weight (`robust::skin_check`'s priors: closed 3° and 0.8,
+/// half-open 2.5° and 0.7, open 2° and 0.5; lips flagged `occluder` no tilt and 0.3), or,
+/// without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
+/// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
 #[test]
 fn the_skin_ring_changes_only_the_facing() {
     use mouthpose::skin_ring::DEFAULT_RING;
@@ -636,7 +638,15 @@ fn the_skin_ring_changes_only_the_facing() {
                         assert_eq!(with, lips, "{name}: no skin plane, yet changed");
                         continue;
                     };
-                    let n = towards_camera(skin.plane.normal, c);
+                    let plane = towards_camera(skin.plane.normal, c);
+                    let near_spoon = lips.quality.flags.has(QualityFlags::OCCLUDER);
+                    let (tilt_deg, weight) = match (near_spoon, lips.state) {
+                        (true, _) => (0.0, 0.3),
+                        (false, MouthState::Closed) => (3.0, 0.8),
+                        (false, MouthState::HalfOpen) => (2.5, 0.7),
+                        (false, MouthState::Open) => (2.0, 0.5),
+                    };
+                    let n = rotated_up(plane, lips.pose.x_axis, tilt_deg);
                     let disagree = deg(lips.pose.normal, n) > 10.0;
                     let expected = if with.quality.flags.has(QualityFlags::SKIN_FACING) {
                         facing += 1;
@@ -649,8 +659,9 @@ fn the_skin_ring_changes_only_the_facing() {
                     } else {
                         blended += 1;
                         assert_eq!(with.quality, lips.quality, "{name}");
-                        let b: [f32; 3] =
-                            std::array::from_fn(|k| 0.7 * lips.pose.normal[k] + 0.3 * n[k]);
+                        let b: [f32; 3] = std::array::from_fn(|k| {
+                            (1.0 - weight) * lips.pose.normal[k] + weight * n[k]
+                        });
                         let len = b.iter().map(|x| x * x).sum::<f32>().sqrt();
                         b.map(|x| x / len)
                     };
@@ -672,6 +683,30 @@ fn the_skin_ring_changes_only_the_facing() {
         blended > 18,
         "only {blended} of 36 robust estimates were blended"
     );
+}
+
+/// `n` rotated by `deg` about the part of `axis` normal to it (Rodrigues), the way that moves
+/// it up in the image (camera -y).
+fn rotated_up(n: [f32; 3], axis: [f32; 3], deg: f32) -> [f32; 3] {
+    let along = axis.iter().zip(&n).map(|(a, b)| a * b).sum::<f32>();
+    let a: [f32; 3] = std::array::from_fn(|k| axis[k] - along * n[k]);
+    let len = a.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let a = a.map(|x| x / len);
+    let turn = |t: f32| -> [f32; 3] {
+        // n is normal to a: R n = n cos t + (a x n) sin t.
+        let axn = [
+            a[1] * n[2] - a[2] * n[1],
+            a[2] * n[0] - a[0] * n[2],
+            a[0] * n[1] - a[1] * n[0],
+        ];
+        std::array::from_fn(|k| n[k] * t.cos() + axn[k] * t.sin())
+    };
+    let (plus, minus) = (turn(deg.to_radians()), turn(-deg.to_radians()));
+    if plus[1] < minus[1] {
+        plus
+    } else {
+        minus
+    }
 }
 
 /// A mask that leaks along the face drags an opening's outer lip border out along the leak

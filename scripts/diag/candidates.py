@@ -1,13 +1,15 @@
 """Each cue's normal against the truth: the robust mode's inner contour, outer lip border, lips
-(what the lips give before the skin check), skin ring plane, and the final posture.
+(what the lips give before the skin check), skin ring plane (as fitted, before the skin check
+turns it up by its face prior), and the final posture.
 
 Usage:
   cargo build --release -p mouthpose --features trace --target-dir target/trace
   python3 scripts/diag/candidates.py SCENES_DIR...                # a table per state
   PERT=clean python3 scripts/diag/candidates.py DIR...             # clean | poor | spoon | all
   DUMP=cues.ndjson python3 scripts/diag/candidates.py DIR...       # also one JSON line per scene
+  VOXEL=2 python3 scripts/diag/candidates.py DIR...                # another voxel edge, mm (1)
 
-Runs `fit --json --voxel 1 --state <true state>` of the trace build (MOUTHPOSE_TRACE, default
+Runs `fit --json --voxel 1 --state <true state>` (or `--voxel $VOXEL`) of the trace build (MOUTHPOSE_TRACE, default
 target/trace/release/mouthpose) scene by scene, reads its `TRACE <cue> x y z` lines, and
 expresses every cue's normal in the head frame of truth.json (`head_ypr_deg`), as
 `scripts/diag/normal_bias.py` does: `ex` is the error about the head's vertical axis, `ey`
@@ -34,7 +36,7 @@ def state_of(scene):
 def run(scene):
     t = state_of(scene)
     p = subprocess.run(
-        [BIN, 'fit', '--json', '--voxel', '1', '--state', t['state'].replace('_', '-'), scene],
+        [BIN, 'fit', '--json', '--voxel', os.environ.get('VOXEL', '1'), '--state', t['state'].replace('_', '-'), scene],
         capture_output=True, text=True)
     cues = {}
     for line in p.stderr.splitlines():

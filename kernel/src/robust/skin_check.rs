@@ -6,10 +6,22 @@
 //! over the lips or taking their place, an eroded mask. The posture then faces as the skin
 //! does, flagged [`QualityFlags::SKIN_FACING`] and low quality.
 //!
-//! Below that disagreement the posture is the two blended, [`SKIN_WEIGHT`] of the skin's normal
-//! to the rest of the lips'. Their errors are of unrelated kinds: the skin plane is 2-4° off
-//! the mouth's (philtrum, sulcus), the lips' contour and border follow what the view shows of
-//! them (a lip seen from above or below, or from the side, hides its edge behind its crest).
+//! Below that disagreement the posture is the two blended ([`SkinPrior::weight`] of the skin's
+//! normal, the rest the lips'). Their errors are of unrelated kinds: the lips' contour and
+//! border follow what the view shows of them (a lip seen from above or below, or from the side,
+//! hides its edge behind its crest); the skin plane is unbiased across the mouth and scatters
+//! least up and down, but faces **below** the mouth's normal, because the face curves back
+//! faster below the mouth than above it (the mentolabial sulcus, the chin). The ring is only
+//! 7.5 mm wide, too narrow to tell that one-sided curvature from a tilt (a curved ring model did
+//! not, ninth session), so the skin normal is first turned up about the mouth's corner axis by
+//! the tilt of [`SkinPrior`]: a **face-model prior**, the skin plane's mean downward lean on the
+//! generator's faces (`mouthpose synth`: vertical skin curvature radius 100-150 mm above the
+//! mouth and 70-110 mm below, a sulcus 1.5-3.5 mm deep). On recorded faces this lean should be
+//! re-measured (`scripts/diag/candidates.py` prints each cue's lean, `docs/DEVELOPING.md`).
+//!
+//! A spoon near the lips (the estimate carries [`QualityFlags::OCCLUDER`]) lies in the ring too,
+//! and its points in front of the lower face tilt the plane the other way: such frames keep the
+//! skin's own plane and the lighter weight of [`SPOON_PRIOR`].
 //!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
@@ -22,12 +34,16 @@
 //! poor segmentation 8.53 -> 7.64, 9.84 -> 3.91, 6.39 -> 3.47; spoon 19.56 -> 5.88, 16.54 ->
 //! 5.61, 7.45 -> 4.17. The blend (seventh session), on 1,392 development scenes (308 clean
 //! and 78 with each perturbation per state): clean 2.86 -> 2.79 / 2.08 -> 1.75 / 1.60 -> 1.23
-//! (closed / half-open / open), the perturbed cells within -0.3..+0.03°.
+//! (closed / half-open / open), the perturbed cells within -0.3..+0.03°. The tilt and the
+//! per-state weights (eleventh session, 1,440 development scenes, [`SkinPrior`]): clean 2.76 ->
+//! 1.60 / 1.73 -> 1.28 / 1.23 -> 1.13, poor segmentation 4.29 -> 2.35 / 2.32 -> 1.80 / 2.07 ->
+//! 1.89, behind a spoon 7.65 -> 7.74 / 4.40 -> 4.38 / 2.96 -> 2.96.
 
 use crate::estimate::{Estimate, QualityFlags};
-use crate::geom::{add, dot, normalize, scale, towards_camera};
+use crate::geom::{add, cross, dot, normalize, scale, towards_camera};
 use crate::pose::Pose;
 use crate::skin::SkinRing;
+use crate::state::MouthState;
 
 /// Disagreement between the lips' normal and the skin plane's beyond which the skin's is
 /// taken: 10°, as the cosine of the angle between the two unit normals. Not tuned: in the
@@ -38,18 +54,84 @@ const MIN_AGREEMENT_COS: f32 = 0.984_81;
 /// own curvature over a ring 2.5-10 mm wide gives 1-3 mm; a spoon in the ring 5-8 mm).
 const CLEAN_RING_MAX_MM: f32 = 2.5;
 
-/// Weight of the skin plane's normal in the posture when it agrees with the lips' (the lips'
-/// gets the rest). On the development sets (mean degrees, clean scenes; closed / half-open /
-/// open): 0 gives 2.86 / 2.08 / 1.60, 0.25 2.78 / 1.78 / 1.25, 0.3 2.79 / 1.75 / 1.23, 0.35
-/// 2.81 / 1.73 / 1.22; 0.5 (two sets only) 0.1-0.2° worse than 0.25 for closed mouths.
-pub(crate) const SKIN_WEIGHT: f32 = 0.3;
+/// How the skin plane enters the posture of one mouth state: turned up by a tilt, then
+/// blended with a weight.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SkinPrior {
+    /// Cosine of the tilt by which the skin normal is turned up (towards the nose) about the
+    /// mouth's corner axis.
+    tilt_cos: f32,
+    /// Sine of that tilt.
+    tilt_sin: f32,
+    /// Weight of the (turned) skin normal in the blend; the lips' normal gets the rest.
+    weight: f32,
+}
+
+/// The skin prior of each state, chosen together on the 1,440 development scenes of
+/// `docs/DEVELOPING.md` (eleventh session; robust, 1 mm, given state, mean degrees on clean
+/// scenes / poor segmentation). The tilts are close to the skin plane's own mean lean on
+/// those scenes (closed 3.1°, half-open 2.3°, open 2.2°, `scripts/diag/candidates.py`); the
+/// weights grow as the lips get weaker (a closed mouth's lips scatter 3.3° up and down, an open
+/// one's contour 1.4°). Closed: tilt 3°, weight 0.8 (1.60 / 2.35; 3.5° and 0.7: 1.58 / 2.41;
+/// 2.5° and 0.8: 1.72 / 2.47). Half-open: 2.5°, 0.7 (1.28 / 1.80; 2.0° and 0.7: 1.31 / 1.84;
+/// 3.0° and 0.7: 1.33 / 1.82). Open: 2°, 0.5 (1.13 / 1.89; 1.5°: 1.13 / 1.90; 2.5°: 1.18 /
+/// 1.92; weight 0.6: 1.17 / 1.91). Before: no tilt, weight 0.3 for all (2.76 / 4.29, 1.73 /
+/// 2.32, 1.23 / 2.07).
+const fn prior(state: MouthState) -> SkinPrior {
+    match state {
+        // 3.0°.
+        MouthState::Closed => SkinPrior {
+            tilt_cos: 0.998_629_5,
+            tilt_sin: 0.052_335_96,
+            weight: 0.8,
+        },
+        // 2.5°.
+        MouthState::HalfOpen => SkinPrior {
+            tilt_cos: 0.999_048_2,
+            tilt_sin: 0.043_619_39,
+            weight: 0.7,
+        },
+        // 2.0°.
+        MouthState::Open => SkinPrior {
+            tilt_cos: 0.999_390_8,
+            tilt_sin: 0.034_899_5,
+            weight: 0.5,
+        },
+    }
+}
+
+/// The skin prior of an estimate whose lips have a spoon near by ([`QualityFlags::OCCLUDER`]):
+/// the ring's own plane (no tilt) and the seventh session's weight. The state priors instead
+/// would take the development scenes' spoon frames from 7.74 / 4.38 / 2.96° to 8.61 / 4.64 /
+/// 3.28° (closed / half-open / open), and gain the flagged clean and poorly segmented frames
+/// 0.02-0.13° in the means.
+const SPOON_PRIOR: SkinPrior = SkinPrior {
+    tilt_cos: 1.0,
+    tilt_sin: 0.0,
+    weight: 0.3,
+};
+
+/// `n` turned up by the prior's tilt about the corner axis `x_axis`: towards the direction
+/// in the plane normal to `x_axis` that points up in the image (camera -y), which is the nose's
+/// for any head rolled less than 90°. `n` itself when the axis is parallel to it.
+fn turned_up(n: [f32; 3], x_axis: [f32; 3], p: SkinPrior) -> [f32; 3] {
+    let Some(across) = normalize(cross(x_axis, n)) else {
+        return n;
+    };
+    let up = if across[1] > 0.0 {
+        scale(across, -1.0)
+    } else {
+        across
+    };
+    normalize(add(scale(n, p.tilt_cos), scale(up, p.tilt_sin))).unwrap_or(n)
+}
 
 /// Score factor of an estimate that takes the skin's facing: two estimates of the facing
 /// disagreed, so it is low quality (an estimate scores at most 1).
 const SKIN_SCORE_FACTOR: f32 = 0.45;
 
-/// `e` with the skin plane's normal when the two disagree (flag
-/// [`QualityFlags::SKIN_FACING`]), else with the two normals blended ([`SKIN_WEIGHT`]);
+/// `e` with the skin plane's normal (turned up by the state's [`SkinPrior`]) when the two
+/// disagree (flag [`QualityFlags::SKIN_FACING`]), else with the two normals blended;
 /// unchanged without a skin plane near the centre's depth (no ring pushed, too few ring
 /// points, a ring that is a strip). The centre, state and model are always the lips'.
 /// Never inlined: its frame (the ring's eigen-decomposition, a copy of the estimate) must not
@@ -62,15 +144,20 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let Some(skin) = ring.plane_near(c[2]) else {
         return e;
     };
-    let n = towards_camera(skin.plane.normal, c);
-    trace_normal!("skin", n);
+    let near_spoon = e.quality.flags.0 & QualityFlags::OCCLUDER != 0;
+    let p = if near_spoon {
+        SPOON_PRIOR
+    } else {
+        prior(e.state)
+    };
+    let plane = towards_camera(skin.plane.normal, c);
+    trace_normal!("skin", plane);
+    let n = turned_up(plane, e.pose.x_axis, p);
+    trace_normal!("skin_up", n);
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
         // They agree: the blend.
-        let blend = add(
-            scale(e.pose.normal, 1.0 - SKIN_WEIGHT),
-            scale(n, SKIN_WEIGHT),
-        );
+        let blend = add(scale(e.pose.normal, 1.0 - p.weight), scale(n, p.weight));
         if let Some(pose) = normalize(blend).and_then(|b| Pose::new(c, b, e.pose.x_axis)) {
             e.pose = pose;
         }
@@ -98,5 +185,58 @@ mod tests {
     #[test]
     fn the_agreement_limit_is_ten_degrees() {
         assert!((MIN_AGREEMENT_COS - libm::cosf(10f32.to_radians())).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_priors_tilt_by_their_documented_angles() {
+        for (state, deg) in [
+            (MouthState::Closed, 3.0f32),
+            (MouthState::HalfOpen, 2.5),
+            (MouthState::Open, 2.0),
+        ] {
+            let p = prior(state);
+            let rad = deg.to_radians();
+            assert!((p.tilt_cos - libm::cosf(rad)).abs() < 1e-6, "{state:?}");
+            assert!((p.tilt_sin - libm::sinf(rad)).abs() < 1e-6, "{state:?}");
+            assert!(p.weight > 0.0 && p.weight < 1.0, "{state:?}");
+        }
+        assert_eq!(SPOON_PRIOR.tilt_sin, 0.0);
+    }
+
+    /// A unit normal `deg` below (towards +y, the chin) the direction `(0, 0, -1)`, seen with
+    /// the head rolled `roll_deg` about the optical axis.
+    fn leaning_down(deg: f32, roll_deg: f32) -> ([f32; 3], [f32; 3]) {
+        let (s, c) = (libm::sinf(deg.to_radians()), libm::cosf(deg.to_radians()));
+        let (sr, cr) = (
+            libm::sinf(roll_deg.to_radians()),
+            libm::cosf(roll_deg.to_radians()),
+        );
+        // Down in the head's frame is (0, 1, 0), its corner axis (1, 0, 0); roll both.
+        let n = [-sr * s, cr * s, -c];
+        let x_axis = [cr, sr, 0.0];
+        (n, x_axis)
+    }
+
+    #[test]
+    fn the_skin_normal_is_turned_up_by_the_tilt_about_the_corner_axis() {
+        let p = prior(MouthState::Closed);
+        for roll in [-30.0f32, 0.0, 25.0] {
+            for x_sign in [1.0f32, -1.0] {
+                // A normal leaning down by exactly the tilt comes out facing straight ahead,
+                // whichever way the corner axis points.
+                let (n, x_axis) = leaning_down(3.0, roll);
+                let up = turned_up(n, scale(x_axis, x_sign), p);
+                let ahead = [0.0, 0.0, -1.0];
+                let off_deg = libm::acosf(dot(up, ahead).min(1.0)).to_degrees();
+                assert!(off_deg < 0.01, "roll {roll}: {off_deg}° off");
+                // Turning never moves the normal across the mouth (along the corner axis).
+                assert!(dot(up, x_axis).abs() < 1e-6, "roll {roll}");
+            }
+        }
+        // The spoon prior leaves the normal alone.
+        let (n, x_axis) = leaning_down(3.0, 10.0);
+        assert_eq!(turned_up(n, x_axis, SPOON_PRIOR), n);
+        // A corner axis parallel to the normal gives no direction to turn in.
+        assert_eq!(turned_up(n, n, p), n);
     }
 }
