@@ -25,7 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 BIN = os.environ.get('MOUTHPOSE_TRACE', 'target/trace/release/mouthpose')
-CUES = ('final', 'lips', 'skin', 'inner', 'outer')
+CUES = ('final', 'lips', 'skin', 'skin_up', 'inner', 'outer')
 
 
 def state_of(scene):
