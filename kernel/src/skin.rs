@@ -4,9 +4,10 @@
 //! The lips alone do not always say where the face faces: seen from above or below, the far
 //! lip's border hides behind its own crest; a spoon can cover most of the lips; an eroded mask
 //! leaves a remnant too small to hold a plane. The skin just outside the mask is seen in all of
-//! these. Its plane is not the mouth's (the philtrum above, the mentolabial sulcus below tilt
-//! it by 2-4°), so the robust mode uses it as a check on the lips' own facing and blends it
-//! into a facing that agrees with it, not instead of it (`robust::skin_check`).
+//! these. Its plane is not the mouth's (the face curves back faster below the mouth than above
+//! it, the mentolabial sulcus: the plane faces 2-3° below the mouth's normal), so the robust
+//! mode turns its normal up by a face prior, uses it as a check on the lips' own facing and
+//! blends it into a facing that agrees with it (`robust::skin_check`).
 //!
 //! # Memory and time
 //! [`BINS`] bins of [`BIN_MM`] of depth, each with a count and nine `f32` moments (40 bytes):

@@ -15,8 +15,9 @@
 //!    past the lips' asymmetry), refitted to the points behind it when lip points lie behind
 //!    it (the far lip's border hidden behind its crest); the lip surface's normal at the
 //!    centre when there is no usable border.
-//! 5. **Skin** ([`skin_check`], after the estimate, with a skin ring): the facing is checked
-//!    against the plane of the skin around the mask and blended with it.
+//! 5. **Skin** ([`skin_check`], after the estimate, with a skin ring): the plane of the skin
+//!    around the mask, turned up by a face prior (it faces below the mouth's normal), checks
+//!    the facing and is blended with it.
 //!
 //! Every stage is bounded: fixed bin counts, fixed iteration caps, a few passes over the cloud.
 
