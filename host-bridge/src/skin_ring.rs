@@ -18,6 +18,11 @@
 //! ([`leak_centre_px`]). Measured (tenth session, `docs/DEVELOPING.md`): on 57 leaking masks of
 //! three sets the robust mode's mean error went 12.95 -> 6.19° (closed), 8.39 -> 3.58
 //! (half-open) and 3.87 -> 2.33 (open); no other mask's ring changed.
+//!
+//! What the band holds is not all skin: a face seen from above puts the underside of the nose
+//! into the band over the upper lip, a spoon lies in it, the chin rolls away below it. The
+//! ring pixels farther than [`RingSpec::plane_max_mm`] from the ring's own plane (fitted to
+//! the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]).
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -35,15 +40,34 @@ pub struct RingSpec {
     /// ring holds as many pixels as the mouth, and a plane needs far fewer; 2 halves what the
     /// ring costs on the wire. 0 counts as 1.
     pub row_step: u16,
+    /// Pixels farther than this from the ring's own plane are left out (the nose, a spoon,
+    /// the chin's roll); 0 keeps them all, mm.
+    pub plane_max_mm: f32,
 }
 
 /// The ring the CLI uses: 2.5-10 mm outside the mask (measured, `docs/DEVELOPING.md`, sixth
-/// session: 2-8 and 3-12 mm gave the same accuracy within 0.3°).
+/// session: 2-8 and 3-12 mm gave the same accuracy within 0.3°; eleventh session, with the
+/// skin's face prior: 2.5-10 mm is still the best), pixels within 8 mm of the ring's plane.
+/// The plane limit on the 1,440 development scenes (eleventh session; robust, 1 mm, given
+/// state, mean degrees, clean / poor segmentation / spoon): none 1.60 / 2.35 / 7.74 (closed),
+/// 1.28 / 1.80 / 4.38 (half-open), 1.13 / 1.89 / 2.96 (open); 8 mm 1.24 / 2.09 / 4.47, 1.19 /
+/// 1.52 / 3.25, 1.10 / 1.76 / 2.09; 5-6 mm within 0.05° of 8; 3 mm 2.09 / 2.74 / 7.63 (the
+/// skin's own curvature over the band is cut); 12 mm 1.39 / 2.18 / 5.44 (closed).
 pub const DEFAULT_RING: RingSpec = RingSpec {
     inner_mm: 2.5,
     outer_mm: 10.0,
     row_step: 2,
+    plane_max_mm: 8.0,
 };
+
+/// Ring pixels more than this in front of or behind the ring's median depth are left out
+/// before its plane is fitted (the background past the face's edge), mm.
+pub const RING_DEPTH_GATE_MM: f32 = 40.0;
+
+/// How many times the ring's plane is fitted to the pixels near the last one
+/// ([`RingSpec::plane_max_mm`]); the first fit takes every pixel within
+/// [`RING_DEPTH_GATE_MM`] of the median depth.
+pub const PLANE_PASSES: usize = 3;
 
 /// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
 /// more behind the median depth of them all. Of the 149 leaking masks of the tenth session's
@@ -147,6 +171,91 @@ pub fn ring_mask(
 /// The ring as runs `(row, start, end)` of pixels `start..end`, row by row (what
 /// [`ring_mask`] marks, without a frame-sized buffer).
 pub fn ring_runs(
+    depth: &DepthImage,
+    mask: &MaskImage,
+    intrinsics: &Intrinsics,
+    spec: RingSpec,
+) -> Vec<(usize, usize, usize)> {
+    let band = band_runs(depth, mask, intrinsics, spec);
+    if spec.plane_max_mm > 0.0 {
+        keep_near_plane(band, depth, intrinsics, spec.plane_max_mm)
+    } else {
+        band
+    }
+}
+
+/// `runs` without the pixels farther than `max_mm` from the plane of the rest: the pixels
+/// within [`RING_DEPTH_GATE_MM`] of the runs' median depth, their total-least-squares plane
+/// fitted [`PLANE_PASSES`] times, each time to the pixels within `max_mm` of the last plane.
+/// `runs` unchanged when they hold too few pixels for a plane (the kernel then finds no skin
+/// plane either, or a strip).
+pub fn keep_near_plane(
+    runs: Vec<(usize, usize, usize)>,
+    depth: &DepthImage,
+    intrinsics: &Intrinsics,
+    max_mm: f32,
+) -> Vec<(usize, usize, usize)> {
+    let w = depth.width as usize;
+    let k = intrinsics;
+    // Every pixel of the runs, deprojected as the kernel does (Eq. 1), in run order.
+    let points: Vec<[f32; 3]> = runs
+        .iter()
+        .flat_map(|&(v, a, b)| (a..b).map(move |u| (v, u)))
+        .map(|(v, u)| {
+            let z = f32::from(depth.data[v * w + u]) * k.depth_unit_mm;
+            [
+                (u as f32 - k.ppx_px) * z / k.fx_px,
+                (v as f32 - k.ppy_px) * z / k.fy_px,
+                z,
+            ]
+        })
+        .collect();
+    if points.len() < 3 {
+        return runs;
+    }
+    let mut depths: Vec<f32> = points.iter().map(|p| p[2]).collect();
+    let mid = depths.len() / 2;
+    let median_mm = *depths.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let in_gate = |p: &[f32; 3]| (p[2] - median_mm).abs() < RING_DEPTH_GATE_MM;
+    let mut keep: Vec<bool> = points.iter().map(in_gate).collect();
+    for _ in 0..PLANE_PASSES {
+        let kept = points
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p);
+        let Ok(fit) = mouthpose_kernel::fit::plane::fit_tls(kept) else {
+            return runs;
+        };
+        for (p, k) in points.iter().zip(keep.iter_mut()) {
+            *k = in_gate(p) && fit.plane.signed_distance_mm(*p).abs() <= max_mm;
+        }
+    }
+    // The kept pixels as runs again, split where a pixel was left out.
+    let mut out = Vec::with_capacity(runs.len());
+    let mut flags = keep.iter();
+    for (v, a, b) in runs {
+        let mut start = None;
+        for u in a..b {
+            match (flags.next().copied().unwrap_or(false), start) {
+                (true, None) => start = Some(u),
+                (false, Some(s)) => {
+                    out.push((v, s, u));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = start {
+            out.push((v, s, b));
+        }
+    }
+    out
+}
+
+/// The band of [`ring_runs`] before [`keep_near_plane`]: every unmasked, measured pixel in
+/// `(inner, outer]` of the mask (near the mouth when the mask leaks).
+fn band_runs(
     depth: &DepthImage,
     mask: &MaskImage,
     intrinsics: &Intrinsics,
@@ -353,6 +462,53 @@ mod tests {
 
     /// A rectangular mask: the exact band; every other row with the default spec; no ring
     /// pixel without depth; no ring without a mask.
+    #[test]
+    fn ring_pixels_off_the_rings_plane_are_left_out() {
+        let (w, h) = (120u32, 100u32);
+        let (k, mut depth, mask) =
+            flat_frame(w, h, |u, v| (50..70).contains(&u) && (40..52).contains(&v));
+        // A face tilted 17° up and down (0.3 mm deeper per row), with a nose 15 mm in front
+        // of it in the band above the mask and a patch of wall 60 mm behind it to the right.
+        let nose = |u: u32, v: u32| (55..65).contains(&u) && (30..34).contains(&v);
+        let wall = |u: u32, v: u32| (72..80).contains(&u) && (40..52).contains(&v);
+        for v in 0..h {
+            for u in 0..w {
+                let z_mm = 200.0 + 0.3 * (v as f32 - 46.0)
+                    - if nose(u, v) { 15.0 } else { 0.0 }
+                    + if wall(u, v) { 60.0 } else { 0.0 };
+                depth.data[(v * w + u) as usize] = (z_mm * 10.0).round() as u16;
+            }
+        }
+        let band = ring_mask(
+            &depth,
+            &mask,
+            &k,
+            RingSpec {
+                plane_max_mm: 0.0,
+                ..EVERY_ROW
+            },
+        );
+        let n_band = assert_exact_band(&mask, &band);
+        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        let (mut n_nose, mut n_wall) = (0, 0);
+        for (i, (&b, &r)) in band.iter().zip(&ring).enumerate() {
+            let (u, v) = (i as u32 % w, i as u32 / w);
+            if nose(u, v) || wall(u, v) {
+                n_nose += usize::from(nose(u, v) && b != 0);
+                n_wall += usize::from(wall(u, v) && b != 0);
+                assert_eq!(r, 0, "pixel ({u}, {v}) off the plane was kept");
+            } else {
+                assert_eq!(r, b, "pixel ({u}, {v}) on the plane");
+            }
+        }
+        assert!(n_nose >= 30 && n_wall >= 30, "{n_nose} {n_wall} of {n_band}");
+        // A ring too small for a plane is kept whole.
+        assert_eq!(
+            keep_near_plane(vec![(10, 5, 7)], &depth, &k, 8.0),
+            vec![(10, 5, 7)]
+        );
+    }
+
     #[test]
     fn the_ring_is_the_band_of_distances_around_the_mask() {
         let (w, h) = (120u32, 100u32);

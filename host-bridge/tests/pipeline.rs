@@ -599,12 +599,75 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
     }
 }
 
+/// A spoon held over the lips lies in the skin ring too, in front of the face: the host leaves
+/// out the ring pixels more than 8 mm from the ring's own plane (`skin_ring::keep_near_plane`),
+/// and the skin plane and the estimate behind a spoon get better for it. On the regression
+/// scenes behind a spoon (seed 7, 12 per state), mean degrees off the truth over the scenes
+/// with a skin plane, the ring as the CLI feeds it against the same ring untrimmed.
+#[test]
+fn the_skin_ring_leaves_out_a_spoon() {
+    use mouthpose::skin_ring::{RingSpec, DEFAULT_RING};
+    use mouthpose_kernel::geom::towards_camera;
+    let untrimmed = RingSpec {
+        plane_max_mm: 0.0,
+        ..DEFAULT_RING
+    };
+    for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+        let (mut skin, mut estimate) = ([0.0f32; 2], [0.0f32; 2]);
+        let mut n = 0;
+        for (i, s) in scenes(state, Perturb::Spoon, 12).iter().enumerate() {
+            let cfg = Config {
+                state: StatePolicy::Given(kernel_state(state)),
+                ..Config::default()
+            };
+            let truth = f3(s.truth.normal);
+            let mut planes = [None, None];
+            let mut normals = [[0.0f32; 3]; 2];
+            for (k, spec) in [DEFAULT_RING, untrimmed].into_iter().enumerate() {
+                let mut est = fed(s, &cfg, Some(spec)).unwrap();
+                let e = est
+                    .finish()
+                    .unwrap_or_else(|e| panic!("{state:?} {i}: {e}"));
+                normals[k] = e.pose.normal;
+                planes[k] = est
+                    .skin()
+                    .plane_near(e.pose.centre_mm[2])
+                    .map(|p| towards_camera(p.plane.normal, e.pose.centre_mm));
+            }
+            if let [Some(a), Some(b)] = planes {
+                n += 1;
+                skin[0] += deg(a, truth);
+                skin[1] += deg(b, truth);
+                estimate[0] += deg(normals[0], truth);
+                estimate[1] += deg(normals[1], truth);
+            }
+        }
+        let mean = |x: [f32; 2]| x.map(|v| v / n.max(1) as f32);
+        let (skin, estimate) = (mean(skin), mean(estimate));
+        eprintln!("{state:?}: {n} with a skin plane; skin {skin:?}, estimate {estimate:?}");
+        assert!(n >= 10, "{state:?}: only {n} of 12 have a skin plane");
+        // Measured when written (trimmed / untrimmed): skin plane 4.8 / 8.7 (closed), 3.7 /
+        // 4.8 (half-open), 4.6 / 5.1 (open); estimate 3.2 / 7.3, 2.2 / 5.1, 1.8 / 3.6.
+        assert!(skin[0] < skin[1] - 0.3, "{state:?}: skin plane {skin:?}");
+        assert!(
+            estimate[0] < 0.7 * estimate[1],
+            "{state:?}: estimate {estimate:?}"
+        );
+        let limit = match state {
+            SynthState::Closed => 4.0,
+            SynthState::HalfOpen => 3.0,
+            SynthState::Open => 2.5,
+        };
+        assert!(estimate[0] < limit, "{state:?}: estimate {estimate:?}");
+    }
+}
+
 /// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
 /// corner axis by the state's tilt (flagged `skin_facing`), or the lips' and that turned
 /// normal blended with the state's weight (`robust::skin_check`'s priors: closed 3° and 0.8,
-/// half-open 2.5° and 0.7, open 2° and 0.5; lips flagged `occluder` no tilt and 0.3), or,
+/// half-open 2.5° and 0.7, open 2° and 0.5), or,
 /// without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
 /// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
 #[test]
@@ -639,12 +702,10 @@ fn the_skin_ring_changes_only_the_facing() {
                         continue;
                     };
                     let plane = towards_camera(skin.plane.normal, c);
-                    let near_spoon = lips.quality.flags.has(QualityFlags::OCCLUDER);
-                    let (tilt_deg, weight) = match (near_spoon, lips.state) {
-                        (true, _) => (0.0, 0.3),
-                        (false, MouthState::Closed) => (3.0, 0.8),
-                        (false, MouthState::HalfOpen) => (2.5, 0.7),
-                        (false, MouthState::Open) => (2.0, 0.5),
+                    let (tilt_deg, weight) = match lips.state {
+                        MouthState::Closed => (3.0, 0.8),
+                        MouthState::HalfOpen => (2.5, 0.7),
+                        MouthState::Open => (2.0, 0.5),
                     };
                     let n = rotated_up(plane, lips.pose.x_axis, tilt_deg);
                     let disagree = deg(lips.pose.normal, n) > 10.0;

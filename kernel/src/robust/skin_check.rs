@@ -19,13 +19,11 @@
 //! mouth and 70-110 mm below, a sulcus 1.5-3.5 mm deep). On recorded faces this lean should be
 //! re-measured (`scripts/diag/candidates.py` prints each cue's lean, `docs/DEVELOPING.md`).
 //!
-//! A spoon near the lips (the estimate carries [`QualityFlags::OCCLUDER`]) lies in the ring too,
-//! and its points in front of the lower face tilt the plane the other way: such frames keep the
-//! skin's own plane and the lighter weight of [`SPOON_PRIOR`].
-//!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
-//! pulls its plane 8-14° off.
+//! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 8 mm from the
+//! ring's own plane, `mouthpose::skin_ring`, which removes most of a spoon; the rule stays for
+//! rings fed without that.)
 //!
 //! Measured (sixth session, `docs/DEVELOPING.md`; robust mode, 1 mm, given state, the ring
 //! 2.5-10 mm outside the mask as `mouthpose fit` feeds it; mean degrees off the truth without
@@ -37,7 +35,9 @@
 //! (closed / half-open / open), the perturbed cells within -0.3..+0.03°. The tilt and the
 //! per-state weights (eleventh session, 1,440 development scenes, [`SkinPrior`]): clean 2.76 ->
 //! 1.60 / 1.73 -> 1.28 / 1.23 -> 1.13, poor segmentation 4.29 -> 2.35 / 2.32 -> 1.80 / 2.07 ->
-//! 1.89, behind a spoon 7.65 -> 7.74 / 4.40 -> 4.38 / 2.96 -> 2.96.
+//! 1.89, behind a spoon 7.65 -> 7.74 / 4.40 -> 4.38 / 2.96 -> 2.96; with the host's ring
+//! trimmed to its plane as well: clean 1.24 / 1.19 / 1.10, poor segmentation 2.09 / 1.52 /
+//! 1.76, behind a spoon 4.47 / 3.10 / 2.09.
 
 use crate::estimate::{Estimate, QualityFlags};
 use crate::geom::{add, cross, dot, normalize, scale, towards_camera};
@@ -51,8 +51,11 @@ use crate::state::MouthState;
 const MIN_AGREEMENT_COS: f32 = 0.984_81;
 
 /// A ring whose RMS distance from its plane is below this is a clean surface, mm (the skin's
-/// own curvature over a ring 2.5-10 mm wide gives 1-3 mm; a spoon in the ring 5-8 mm).
-const CLEAN_RING_MAX_MM: f32 = 2.5;
+/// own curvature over a ring 2.5-10 mm wide gives 1-3 mm; a spoon in the ring 5-8 mm). 3 mm
+/// since the host trims the ring to its plane (eleventh session, 1,440 development scenes:
+/// 2.5 -> 3 mm took half-open mouths behind a spoon 3.25 -> 3.10° and changed no other cell's
+/// mean; 4 mm and no limit gave the same as 3 mm, 1.5-2 mm was worse).
+const CLEAN_RING_MAX_MM: f32 = 3.0;
 
 /// How the skin plane enters the posture of one mouth state: turned up by a tilt, then
 /// blended with a weight.
@@ -76,7 +79,10 @@ struct SkinPrior {
 /// 2.5° and 0.8: 1.72 / 2.47). Half-open: 2.5°, 0.7 (1.28 / 1.80; 2.0° and 0.7: 1.31 / 1.84;
 /// 3.0° and 0.7: 1.33 / 1.82). Open: 2°, 0.5 (1.13 / 1.89; 1.5°: 1.13 / 1.90; 2.5°: 1.18 /
 /// 1.92; weight 0.6: 1.17 / 1.91). Before: no tilt, weight 0.3 for all (2.76 / 4.29, 1.73 /
-/// 2.32, 1.23 / 2.07).
+/// 2.32, 1.23 / 2.07). The same scan on the ring trimmed to its plane (the host's default)
+/// kept the same six values: closed 1.24 / 2.09 (2.5° and 0.8: 1.30 / 2.14; 3.5°: 1.29 /
+/// 2.11), half-open 1.19 / 1.52 (2.0°: 1.20 / 1.52; weight 0.8: 1.18 / 1.50), open 1.10 / 1.76
+/// (2.5°: 1.16 / 1.80; weight 0.7: 1.21 / 1.78).
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
@@ -99,17 +105,6 @@ const fn prior(state: MouthState) -> SkinPrior {
         },
     }
 }
-
-/// The skin prior of an estimate whose lips have a spoon near by ([`QualityFlags::OCCLUDER`]):
-/// the ring's own plane (no tilt) and the seventh session's weight. The state priors instead
-/// would take the development scenes' spoon frames from 7.74 / 4.38 / 2.96° to 8.61 / 4.64 /
-/// 3.28° (closed / half-open / open), and gain the flagged clean and poorly segmented frames
-/// 0.02-0.13° in the means.
-const SPOON_PRIOR: SkinPrior = SkinPrior {
-    tilt_cos: 1.0,
-    tilt_sin: 0.0,
-    weight: 0.3,
-};
 
 /// `n` turned up by the prior's tilt about the corner axis `x_axis`: towards the direction
 /// in the plane normal to `x_axis` that points up in the image (camera -y), which is the nose's
@@ -144,12 +139,7 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let Some(skin) = ring.plane_near(c[2]) else {
         return e;
     };
-    let near_spoon = e.quality.flags.0 & QualityFlags::OCCLUDER != 0;
-    let p = if near_spoon {
-        SPOON_PRIOR
-    } else {
-        prior(e.state)
-    };
+    let p = prior(e.state);
     let plane = towards_camera(skin.plane.normal, c);
     trace_normal!("skin", plane);
     let n = turned_up(plane, e.pose.x_axis, p);
@@ -200,7 +190,6 @@ mod tests {
             assert!((p.tilt_sin - libm::sinf(rad)).abs() < 1e-6, "{state:?}");
             assert!(p.weight > 0.0 && p.weight < 1.0, "{state:?}");
         }
-        assert_eq!(SPOON_PRIOR.tilt_sin, 0.0);
     }
 
     /// A unit normal `deg` below (towards +y, the chin) the direction `(0, 0, -1)`, seen with
@@ -233,10 +222,8 @@ mod tests {
                 assert!(dot(up, x_axis).abs() < 1e-6, "roll {roll}");
             }
         }
-        // The spoon prior leaves the normal alone.
-        let (n, x_axis) = leaning_down(3.0, 10.0);
-        assert_eq!(turned_up(n, x_axis, SPOON_PRIOR), n);
         // A corner axis parallel to the normal gives no direction to turn in.
+        let (n, _) = leaning_down(3.0, 10.0);
         assert_eq!(turned_up(n, n, p), n);
     }
 }
