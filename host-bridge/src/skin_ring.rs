@@ -64,6 +64,12 @@ pub const DEFAULT_RING: RingSpec = RingSpec {
 /// before its plane is fitted (the background past the face's edge), mm.
 pub const RING_DEPTH_GATE_MM: f32 = 40.0;
 
+/// At most about this many of the ring's pixels (every `n / PLANE_FIT_POINTS`-th) are fitted
+/// in each pass; all are tested against the plane. A ring this large fixes a plane far better
+/// than the skin is flat, and a 50,000-pixel mask has a 34,000-pixel ring (its fits cost 0.8 ms
+/// a frame before the limit).
+pub const PLANE_FIT_POINTS: usize = 2048;
+
 /// How many times the ring's plane is fitted to the pixels near the last one
 /// ([`RingSpec::plane_max_mm`]); the first fit takes every pixel within
 /// [`RING_DEPTH_GATE_MM`] of the median depth.
@@ -186,7 +192,8 @@ pub fn ring_runs(
 
 /// `runs` without the pixels farther than `max_mm` from the plane of the rest: the pixels
 /// within [`RING_DEPTH_GATE_MM`] of the runs' median depth, their total-least-squares plane
-/// fitted [`PLANE_PASSES`] times, each time to the pixels within `max_mm` of the last plane.
+/// fitted [`PLANE_PASSES`] times (to at most about [`PLANE_FIT_POINTS`] of them), each time to
+/// the pixels within `max_mm` of the last plane.
 /// `runs` unchanged when they hold too few pixels for a plane (the kernel then finds no skin
 /// plane either, or a strip).
 pub fn keep_near_plane(
@@ -218,10 +225,12 @@ pub fn keep_near_plane(
     let median_mm = *depths.select_nth_unstable_by(mid, f32::total_cmp).1;
     let in_gate = |p: &[f32; 3]| (p[2] - median_mm).abs() < RING_DEPTH_GATE_MM;
     let mut keep: Vec<bool> = points.iter().map(in_gate).collect();
+    let stride = points.len().div_ceil(PLANE_FIT_POINTS);
     for _ in 0..PLANE_PASSES {
         let kept = points
             .iter()
             .zip(&keep)
+            .step_by(stride)
             .filter(|(_, k)| **k)
             .map(|(p, _)| *p);
         let Ok(fit) = mouthpose_kernel::fit::plane::fit_tls(kept) else {
@@ -473,8 +482,7 @@ mod tests {
         let wall = |u: u32, v: u32| (72..80).contains(&u) && (40..52).contains(&v);
         for v in 0..h {
             for u in 0..w {
-                let z_mm = 200.0 + 0.3 * (v as f32 - 46.0)
-                    - if nose(u, v) { 15.0 } else { 0.0 }
+                let z_mm = 200.0 + 0.3 * (v as f32 - 46.0) - if nose(u, v) { 15.0 } else { 0.0 }
                     + if wall(u, v) { 60.0 } else { 0.0 };
                 depth.data[(v * w + u) as usize] = (z_mm * 10.0).round() as u16;
             }
@@ -501,7 +509,10 @@ mod tests {
                 assert_eq!(r, b, "pixel ({u}, {v}) on the plane");
             }
         }
-        assert!(n_nose >= 30 && n_wall >= 30, "{n_nose} {n_wall} of {n_band}");
+        assert!(
+            n_nose >= 30 && n_wall >= 30,
+            "{n_nose} {n_wall} of {n_band}"
+        );
         // A ring too small for a plane is kept whole.
         assert_eq!(
             keep_near_plane(vec![(10, 5, 7)], &depth, &k, 8.0),
