@@ -21,7 +21,7 @@
 //!
 //! What the band holds is not all skin: a face seen from above puts the underside of the nose
 //! into the band over the upper lip, a spoon lies in it, the chin rolls away below it. The
-//! ring pixels farther than [`RingSpec::plane_max_mm`] from the ring's own plane (fitted to
+//! ring pixels farther than [`RingSpec::plane_max_mm`] (4 mm) from the ring's own plane (fitted to
 //! the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]).
 
 use mouthpose_kernel::camera::Intrinsics;
@@ -47,17 +47,29 @@ pub struct RingSpec {
 
 /// The ring the CLI uses: 2.5-10 mm outside the mask (measured, `docs/DEVELOPING.md`, sixth
 /// session: 2-8 and 3-12 mm gave the same accuracy within 0.3°; eleventh session, with the
-/// skin's face prior: 2.5-10 mm is still the best), pixels within 8 mm of the ring's plane.
-/// The plane limit on the 1,440 development scenes (eleventh session; robust, 1 mm, given
-/// state, mean degrees, clean / poor segmentation / spoon): none 1.60 / 2.35 / 7.74 (closed),
-/// 1.28 / 1.80 / 4.38 (half-open), 1.13 / 1.89 / 2.96 (open); 8 mm 1.24 / 2.09 / 4.47, 1.19 /
-/// 1.52 / 3.25, 1.10 / 1.76 / 2.09; 5-6 mm within 0.05° of 8; 3 mm 2.09 / 2.74 / 7.63 (the
-/// skin's own curvature over the band is cut); 12 mm 1.39 / 2.18 / 5.44 (closed).
+/// skin's face prior and the plane limit: 2.5-10 mm is still the best within 0.07°), pixels
+/// within 4 mm of the ring's plane. The plane limit on the 1,440 development scenes (eleventh
+/// session; robust, 1 mm, given state; mean degrees closed / half-open / open, clean, then
+/// poor segmentation, then behind a spoon):
+///
+/// | limit | clean | poor segmentation | spoon |
+/// | --- | --- | --- | --- |
+/// | none | 1.61 / 1.24 / 1.11 | 2.35 / 1.67 / 1.84 | 8.61 / 4.50 / 3.27 |
+/// | 12 mm | 1.40 / 1.24 / 1.11 | 2.21 / 1.56 / 1.80 | 4.70 / 3.28 / 2.15 |
+/// | 8 mm | 1.24 / 1.19 / 1.10 | 2.09 / 1.52 / 1.76 | 4.47 / 3.10 / 2.09 |
+/// | 5 mm | 1.21 / 1.16 / 1.08 | 2.03 / 1.59 / 1.71 | 4.25 / 3.04 / 1.96 |
+/// | **4 mm** | 1.19 / 1.12 / 1.07 | 1.96 / 1.60 / 1.69 | 4.60 / 3.24 / 1.79 |
+/// | 3 mm | 1.28 / 1.10 / 1.04 | 2.08 / 1.70 / 1.67 | 5.43 / 3.73 / 1.72 |
+/// | 2 mm | 1.71 / 1.27 / 1.04 | 2.58 / 1.95 / 1.71 | 8.85 / 4.52 / 1.96 |
+///
+/// 4 mm is the best on clean scenes and for open mouths behind a spoon (whose target is 2°);
+/// below 3 mm the skin's own curvature over the band is cut. Trimming only what lies in
+/// front of the plane (8 mm) is within 0.06° of trimming both sides.
 pub const DEFAULT_RING: RingSpec = RingSpec {
     inner_mm: 2.5,
     outer_mm: 10.0,
     row_step: 2,
-    plane_max_mm: 8.0,
+    plane_max_mm: 4.0,
 };
 
 /// Ring pixels more than this in front of or behind the ring's median depth are left out

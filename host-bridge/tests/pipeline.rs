@@ -600,7 +600,7 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
 }
 
 /// A spoon held over the lips lies in the skin ring too, in front of the face: the host leaves
-/// out the ring pixels more than 8 mm from the ring's own plane (`skin_ring::keep_near_plane`),
+/// out the ring pixels more than 4 mm from the ring's own plane (`skin_ring::keep_near_plane`),
 /// and the skin plane and the estimate behind a spoon get better for it. On the regression
 /// scenes behind a spoon (seed 7, 12 per state), mean degrees off the truth over the scenes
 /// with a skin plane, the ring as the CLI feeds it against the same ring untrimmed.
@@ -646,8 +646,8 @@ fn the_skin_ring_leaves_out_a_spoon() {
         let (skin, estimate) = (mean(skin), mean(estimate));
         eprintln!("{state:?}: {n} with a skin plane; skin {skin:?}, estimate {estimate:?}");
         assert!(n >= 10, "{state:?}: only {n} of 12 have a skin plane");
-        // Measured when written (trimmed / untrimmed): skin plane 4.8 / 8.7 (closed), 3.7 /
-        // 4.8 (half-open), 4.6 / 5.1 (open); estimate 3.2 / 7.3, 2.2 / 5.1, 1.8 / 3.6.
+        // Measured when written (trimmed / untrimmed): skin plane 5.2 / 8.7 (closed), 3.8 /
+        // 4.8 (half-open), 3.9 / 5.1 (open); estimate 3.6 / 7.2, 2.7 / 5.1, 1.6 / 3.6.
         assert!(skin[0] < skin[1] - 0.3, "{state:?}: skin plane {skin:?}");
         assert!(
             estimate[0] < 0.7 * estimate[1],
