@@ -21,7 +21,7 @@
 //!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
-//! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 8 mm from the
+//! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 4 mm from the
 //! ring's own plane, `mouthpose::skin_ring`, which removes most of a spoon; the rule stays for
 //! rings fed without that.)
 //!
@@ -36,8 +36,8 @@
 //! per-state weights (eleventh session, 1,440 development scenes, [`SkinPrior`]): clean 2.76 ->
 //! 1.60 / 1.73 -> 1.28 / 1.23 -> 1.13, poor segmentation 4.29 -> 2.35 / 2.32 -> 1.80 / 2.07 ->
 //! 1.89, behind a spoon 7.65 -> 7.74 / 4.40 -> 4.38 / 2.96 -> 2.96; with the host's ring
-//! trimmed to its plane as well: clean 1.24 / 1.19 / 1.10, poor segmentation 2.09 / 1.52 /
-//! 1.76, behind a spoon 4.47 / 3.10 / 2.09.
+//! trimmed to its plane as well: clean 1.19 / 1.12 / 1.07, poor segmentation 1.96 / 1.60 /
+//! 1.69, behind a spoon 4.60 / 3.24 / 1.79.
 
 use crate::estimate::{Estimate, QualityFlags};
 use crate::geom::{add, cross, dot, normalize, scale, towards_camera};
@@ -52,9 +52,10 @@ const MIN_AGREEMENT_COS: f32 = 0.984_81;
 
 /// A ring whose RMS distance from its plane is below this is a clean surface, mm (the skin's
 /// own curvature over a ring 2.5-10 mm wide gives 1-3 mm; a spoon in the ring 5-8 mm). 3 mm
-/// since the host trims the ring to its plane (eleventh session, 1,440 development scenes:
-/// 2.5 -> 3 mm took half-open mouths behind a spoon 3.25 -> 3.10° and changed no other cell's
-/// mean; 4 mm and no limit gave the same as 3 mm, 1.5-2 mm was worse).
+/// since the host trims the ring to its plane (eleventh session, 1,440 development scenes,
+/// the ring trimmed at 8 mm: 2.5 -> 3 mm took half-open mouths behind a spoon 3.25 -> 3.10°
+/// and changed no other cell's mean; 4 mm and no limit gave the same as 3 mm, 1.5-2 mm was
+/// worse). Trimmed at 4 mm, a ring's RMS is rarely above 2 mm.
 const CLEAN_RING_MAX_MM: f32 = 3.0;
 
 /// How the skin plane enters the posture of one mouth state: turned up by a tilt, then
@@ -79,10 +80,11 @@ struct SkinPrior {
 /// 2.5° and 0.8: 1.72 / 2.47). Half-open: 2.5°, 0.7 (1.28 / 1.80; 2.0° and 0.7: 1.31 / 1.84;
 /// 3.0° and 0.7: 1.33 / 1.82). Open: 2°, 0.5 (1.13 / 1.89; 1.5°: 1.13 / 1.90; 2.5°: 1.18 /
 /// 1.92; weight 0.6: 1.17 / 1.91). Before: no tilt, weight 0.3 for all (2.76 / 4.29, 1.73 /
-/// 2.32, 1.23 / 2.07). The same scan on the ring trimmed to its plane (the host's default)
-/// kept the same six values: closed 1.24 / 2.09 (2.5° and 0.8: 1.30 / 2.14; 3.5°: 1.29 /
-/// 2.11), half-open 1.19 / 1.52 (2.0°: 1.20 / 1.52; weight 0.8: 1.18 / 1.50), open 1.10 / 1.76
-/// (2.5°: 1.16 / 1.80; weight 0.7: 1.21 / 1.78).
+/// 2.32, 1.23 / 2.07). The same scan on the ring trimmed to its plane at 4 mm (the host's
+/// default) kept the same six values: closed 1.19 / 1.96 (2.5° and 0.8: 1.30 / 2.03; 3.5°:
+/// 1.18 / 1.98), half-open 1.12 / 1.60 (2.0°: 1.16 / 1.62; weight 0.8: 1.08 / 1.55, but behind
+/// a spoon 3.32 against 3.24), open 1.07 / 1.69 (1.5°: 1.05 / 1.68, behind a spoon 2.00
+/// against 1.79; 2.5°: 1.12 / 1.73).
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
