@@ -21,8 +21,8 @@
 //!
 //! What the band holds is not all skin: a face seen from above puts the underside of the nose
 //! into the band over the upper lip, a spoon lies in it, the chin rolls away below it. The
-//! ring pixels farther than [`RingSpec::plane_max_mm`] (4 mm) from the ring's own plane (fitted to
-//! the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]).
+//! ring pixels farther than [`RingSpec::plane_max_mm`] (4 mm) from the ring's own plane
+//! (fitted to the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]).
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -481,8 +481,8 @@ mod tests {
         n
     }
 
-    /// A rectangular mask: the exact band; every other row with the default spec; no ring
-    /// pixel without depth; no ring without a mask.
+    /// A tilted face with a nose in front of the band and a wall behind it: both are left out,
+    /// every other band pixel is kept; a ring too small for a plane is kept whole.
     #[test]
     fn ring_pixels_off_the_rings_plane_are_left_out() {
         let (w, h) = (120u32, 100u32);
@@ -532,6 +532,8 @@ mod tests {
         );
     }
 
+    /// A rectangular mask: the exact band; every other row with the default spec; no ring
+    /// pixel without depth; no ring without a mask.
     #[test]
     fn the_ring_is_the_band_of_distances_around_the_mask() {
         let (w, h) = (120u32, 100u32);
