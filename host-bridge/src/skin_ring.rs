@@ -221,12 +221,8 @@ pub fn keep_near_plane(
         .iter()
         .flat_map(|&(v, a, b)| (a..b).map(move |u| (v, u)))
         .map(|(v, u)| {
-            let z = f32::from(depth.data[v * w + u]) * k.depth_unit_mm;
-            [
-                (u as f32 - k.ppx_px) * z / k.fx_px,
-                (v as f32 - k.ppy_px) * z / k.fy_px,
-                z,
-            ]
+            let z_mm = f32::from(depth.data[v * w + u]) * k.depth_unit_mm;
+            k.deproject(u as f32, v as f32, z_mm)
         })
         .collect();
     if points.len() < 3 {

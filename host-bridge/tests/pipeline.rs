@@ -43,15 +43,17 @@ fn run_depth(scene: &synth::Scene, config: &Config) -> Result<Estimate, Error> {
     est.finish()
 }
 
+/// Scene `index` of the cell (`state`, `perturb`) of the set with master seed `seed`, as
+/// `mouthpose synth --seed SEED` draws it (head turned up to 35°, 200-350 mm).
+fn scene(seed: u64, state: SynthState, perturb: Perturb, index: u64) -> synth::Scene {
+    synth::generate(
+        &SceneSpec::for_cell(state, perturb, 35.0, [200.0, 350.0]),
+        synth::scene_seed(seed, state, perturb, index),
+    )
+}
+
 fn scenes(state: SynthState, perturb: Perturb, n: u64) -> Vec<synth::Scene> {
-    (0..n)
-        .map(|i| {
-            synth::generate(
-                &SceneSpec::for_cell(state, perturb, 35.0, [200.0, 350.0]),
-                synth::scene_seed(7, state, perturb, i),
-            )
-        })
-        .collect()
+    (0..n).map(|i| scene(7, state, perturb, i)).collect()
 }
 
 fn deg(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -169,10 +171,7 @@ fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
         (SynthState::Closed, 11),
         (SynthState::Open, 7),
     ] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(state, Perturb::Spoon, 35.0, [200.0, 350.0]),
-            synth::scene_seed(4242, state, Perturb::Spoon, index),
-        );
+        let s = scene(4242, state, Perturb::Spoon, index);
         let cfg = Config {
             state: StatePolicy::Given(kernel_state(state)),
             ..Config::default()
@@ -210,10 +209,7 @@ fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
         // An eroded mask: no lip outline either; the lip surface faces (12 deg off).
         (Perturb::PoorSeg, 2027, 10, Some(20.0)),
     ] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(SynthState::HalfOpen, perturb, 35.0, [200.0, 350.0]),
-            synth::scene_seed(seed, SynthState::HalfOpen, perturb, index),
-        );
+        let s = scene(seed, SynthState::HalfOpen, perturb, index);
         let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
         assert_eq!(e.state, MouthState::HalfOpen);
         assert!(matches!(e.model, mouthpose_kernel::Model::Ellipse(_)));
@@ -288,10 +284,7 @@ fn a_cavity_plane_with_the_lips_in_front_is_not_the_lip_ring() {
         ..Config::default()
     };
     for (seed, index) in [(31337, 3), (2027, 13)] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(SynthState::Open, Perturb::Spoon, 35.0, [200.0, 350.0]),
-            synth::scene_seed(seed, SynthState::Open, Perturb::Spoon, index),
-        );
+        let s = scene(seed, SynthState::Open, Perturb::Spoon, index);
         let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
         let angle = deg(e.pose.normal, f3(s.truth.normal));
         assert!(angle <= 8.0, "{seed}/{index}: {angle:.1} deg off");
@@ -303,10 +296,7 @@ fn a_cavity_plane_with_the_lips_in_front_is_not_the_lip_ring() {
 /// surface, 26 deg off here, and the estimate must say so (it claimed quality 0.96).
 #[test]
 fn a_closed_mouth_without_an_outer_border_is_low_quality() {
-    let s = synth::generate(
-        &SceneSpec::for_cell(SynthState::Closed, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
-        synth::scene_seed(2027, SynthState::Closed, Perturb::PoorSeg, 4),
-    );
+    let s = scene(2027, SynthState::Closed, Perturb::PoorSeg, 4);
     assert_eq!(s.truth.perturbations, ["poor_seg:erode"]);
     let cfg = Config {
         state: StatePolicy::Given(MouthState::Closed),
@@ -566,10 +556,7 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
         (SynthState::Open, Perturb::Spoon, 70707, 8),
         (SynthState::Closed, Perturb::None, 77777, 16),
     ] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(state, perturb, 35.0, [200.0, 350.0]),
-            synth::scene_seed(seed, state, perturb, index),
-        );
+        let s = scene(seed, state, perturb, index);
         let cfg = Config {
             state: StatePolicy::Given(kernel_state(state)),
             ..Config::default()
@@ -787,10 +774,7 @@ fn an_outer_border_dragged_along_a_leaking_mask_is_not_used() {
         (SynthState::HalfOpen, 2027, 16),
         (SynthState::Open, 2027, 10),
     ] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(state, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
-            synth::scene_seed(seed, state, Perturb::PoorSeg, index),
-        );
+        let s = scene(seed, state, Perturb::PoorSeg, index);
         let name = format!("{seed} {state:?} {index}");
         assert_eq!(
             s.truth.perturbations,
@@ -830,10 +814,7 @@ fn a_leaking_mask_keeps_the_skin_ring_near_the_mouth() {
         (SynthState::HalfOpen, 9),
         (SynthState::Open, 6),
     ] {
-        let s = synth::generate(
-            &SceneSpec::for_cell(state, Perturb::PoorSeg, 35.0, [200.0, 350.0]),
-            synth::scene_seed(2027, state, Perturb::PoorSeg, index),
-        );
+        let s = scene(2027, state, Perturb::PoorSeg, index);
         let name = format!("2027 {state:?} {index}");
         assert_eq!(s.truth.perturbations, ["poor_seg:leak"], "{name}");
         let cfg = Config {
