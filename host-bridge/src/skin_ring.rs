@@ -22,7 +22,12 @@
 //! What the band holds is not all skin: a face seen from above puts the underside of the nose
 //! into the band over the upper lip, a spoon lies in it, the chin rolls away below it. The
 //! ring pixels farther than [`RingSpec::plane_max_mm`] (4 mm) from the ring's own plane
-//! (fitted to the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]).
+//! (fitted to the rest, [`PLANE_PASSES`] times) are left out ([`keep_near_plane`]). The first
+//! of those fits starts from the plane the most ring pixels lie near ([`consensus_plane`]), not
+//! from a least-squares plane through them all: that one lies between the skin and whatever
+//! else is in the band (a spoon, a far cheek curving away), and the trim then kept the wrong
+//! part. Measured (twelfth session, 1,350 development scenes): behind a spoon 3.96 -> 3.67°
+//! (closed), 3.24 -> 2.95 (half-open), 1.79 -> 1.81 (open); clean scenes within 0.005°.
 
 use mouthpose_kernel::camera::Intrinsics;
 
@@ -43,6 +48,10 @@ pub struct RingSpec {
     /// Pixels farther than this from the ring's own plane are left out (the nose, a spoon,
     /// the chin's roll); 0 keeps them all, mm.
     pub plane_max_mm: f32,
+    /// The first of those plane fits takes the pixels within this of the ring's consensus
+    /// plane ([`consensus_plane`]); 0 takes every pixel within [`RING_DEPTH_GATE_MM`] of the
+    /// ring's median depth (a least-squares start), mm.
+    pub consensus_mm: f32,
 }
 
 /// The ring the CLI uses: 2.5-10 mm outside the mask (measured, `docs/DEVELOPING.md`, sixth
@@ -64,12 +73,14 @@ pub struct RingSpec {
 ///
 /// 4 mm is the best on clean scenes and for open mouths behind a spoon (whose target is 2°);
 /// below 3 mm the skin's own curvature over the band is cut. Trimming only what lies in
-/// front of the plane (8 mm) is within 0.06° of trimming both sides.
+/// front of the plane (8 mm) is within 0.06° of trimming both sides. (That table has the
+/// least-squares start; the ring now starts from its consensus plane, [`CONSENSUS_BAND_MM`].)
 pub const DEFAULT_RING: RingSpec = RingSpec {
     inner_mm: 2.5,
     outer_mm: 10.0,
     row_step: 2,
     plane_max_mm: 4.0,
+    consensus_mm: CONSENSUS_BAND_MM,
 };
 
 /// Ring pixels more than this in front of or behind the ring's median depth are left out
@@ -83,9 +94,42 @@ pub const RING_DEPTH_GATE_MM: f32 = 40.0;
 pub const PLANE_FIT_POINTS: usize = 2048;
 
 /// How many times the ring's plane is fitted to the pixels near the last one
-/// ([`RingSpec::plane_max_mm`]); the first fit takes every pixel within
-/// [`RING_DEPTH_GATE_MM`] of the median depth.
+/// ([`RingSpec::plane_max_mm`]); the first fit takes the pixels near the consensus plane
+/// ([`RingSpec::consensus_mm`]).
 pub const PLANE_PASSES: usize = 3;
+
+/// Planes through three ring pixels tried for the consensus start of [`keep_near_plane`]
+/// (a fixed pseudo-random sequence: the same frame always gives the same ring). On the
+/// development scenes (1,350 of nine sets, `docs/DEVELOPING.md`, twelfth session) 32, 64 and
+/// 256 planes gave the same means within 0.01°.
+pub const CONSENSUS_PLANES: usize = 64;
+/// The consensus plane's reach, mm: a ring pixel `d` from a plane supports it by
+/// `max(0, 1 - (d / reach)²)` (MSAC's truncated quadratic, so that a plane slanted through
+/// the skin and a spoon alike scores less than the skin's own). Wide enough for the whole band
+/// of curved skin (it curves 5-8 mm back over the ring), so that the start is the face's
+/// surface and not a patch of it; a spoon in front or the nose 10-20 mm off supports it little.
+/// Measured with 64 planes on the development scenes (robust, 1 mm, given state; mean degrees
+/// closed / half-open / open, clean and behind a spoon), against the least-squares start
+/// through every ring pixel (clean 1.195 / 1.123 / 1.061, spoon 3.96 / 3.24 / 1.79):
+///
+/// | reach | clean | spoon |
+/// | --- | --- | --- |
+/// | 6 mm | 1.312 / 1.216 / 1.060 | 3.70 / 2.98 / 1.80 |
+/// | 8 mm | 1.238 / 1.159 / 1.061 | 3.67 / 2.91 / 1.81 |
+/// | 10 mm | 1.212 / 1.140 / 1.061 | 3.67 / 2.91 / 1.81 |
+/// | **14 mm** | 1.199 / 1.128 / 1.061 | 3.67 / 2.95 / 1.81 |
+///
+/// A count of the pixels within 10 mm instead (plain RANSAC) gave 1.195 / 1.127 / 1.061 and
+/// 3.73 / 2.95 / 1.82, but a plane slanted through a spoon and the skin can hold more pixels
+/// within a fixed band than the skin's own.
+pub const CONSENSUS_BAND_MM: f32 = 14.0;
+/// Three pixels whose triangle has less than half this area (mm², the cross product's norm)
+/// are too nearly in a line to give a plane.
+const CONSENSUS_MIN_CROSS_MM2: f32 = 20.0;
+/// A consensus plane seen at a grazing angle (its normal farther than the kernel's
+/// `Quality::OBLIQUE_MIN_RAD`, 70°, from the line of sight to its point) is no face: such a
+/// plane cuts the ring across, through the skin and a spoon alike.
+const CONSENSUS_MIN_FACING_COS: f32 = 0.342;
 
 /// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
 /// more behind the median depth of them all. Of the 149 leaking masks of the tenth session's
@@ -196,16 +240,23 @@ pub fn ring_runs(
 ) -> Vec<(usize, usize, usize)> {
     let band = band_runs(depth, mask, intrinsics, spec);
     if spec.plane_max_mm > 0.0 {
-        keep_near_plane(band, depth, intrinsics, spec.plane_max_mm)
+        keep_near_plane(
+            band,
+            depth,
+            intrinsics,
+            spec.plane_max_mm,
+            spec.consensus_mm,
+        )
     } else {
         band
     }
 }
 
-/// `runs` without the pixels farther than `max_mm` from the plane of the rest: the pixels
-/// within [`RING_DEPTH_GATE_MM`] of the runs' median depth, their total-least-squares plane
-/// fitted [`PLANE_PASSES`] times (to at most about [`PLANE_FIT_POINTS`] of them), each time to
-/// the pixels within `max_mm` of the last plane.
+/// `runs` without the pixels farther than `max_mm` from the plane of the rest: of the pixels
+/// within [`RING_DEPTH_GATE_MM`] of the runs' median depth, those within `consensus_mm` of
+/// their [`consensus_plane`] (all of them when `consensus_mm` is 0), then their
+/// total-least-squares plane fitted [`PLANE_PASSES`] times (to at most about
+/// [`PLANE_FIT_POINTS`] of them), each time to the pixels within `max_mm` of the last plane.
 /// `runs` unchanged when they hold too few pixels for a plane (the kernel then finds no skin
 /// plane either, or a strip).
 pub fn keep_near_plane(
@@ -213,6 +264,7 @@ pub fn keep_near_plane(
     depth: &DepthImage,
     intrinsics: &Intrinsics,
     max_mm: f32,
+    consensus_mm: f32,
 ) -> Vec<(usize, usize, usize)> {
     let w = depth.width as usize;
     let k = intrinsics;
@@ -234,6 +286,18 @@ pub fn keep_near_plane(
     let in_gate = |p: &[f32; 3]| (p[2] - median_mm).abs() < RING_DEPTH_GATE_MM;
     let mut keep: Vec<bool> = points.iter().map(in_gate).collect();
     let stride = points.len().div_ceil(PLANE_FIT_POINTS);
+    let sample: Vec<[f32; 3]> = points
+        .iter()
+        .zip(&keep)
+        .step_by(stride)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect();
+    if let Some(start) = consensus_plane(&sample, consensus_mm) {
+        for (p, k) in points.iter().zip(keep.iter_mut()) {
+            *k = in_gate(p) && start.signed_distance_mm(*p).abs() <= consensus_mm;
+        }
+    }
     for _ in 0..PLANE_PASSES {
         let kept = points
             .iter()
@@ -268,6 +332,58 @@ pub fn keep_near_plane(
         }
     }
     out
+}
+
+/// Of [`CONSENSUS_PLANES`] planes through three of `points` (camera frame, mm; drawn by a
+/// fixed xorshift sequence), the one `points` support most within `band_mm` (each by
+/// `max(0, 1 - (d / band_mm)²)` at a distance `d`; the first one on a tie; the ring's
+/// [`CONSENSUS_BAND_MM`]); planes of three points nearly in a line
+/// ([`CONSENSUS_MIN_CROSS_MM2`]) or seen at a grazing angle ([`CONSENSUS_MIN_FACING_COS`])
+/// are not tried. `None` when no plane was tried.
+/// `CONSENSUS_PLANES * points.len()` distance tests.
+pub fn consensus_plane(
+    points: &[[f32; 3]],
+    band_mm: f32,
+) -> Option<mouthpose_kernel::fit::plane::Plane> {
+    use mouthpose_kernel::fit::plane::Plane;
+    use mouthpose_kernel::geom::{cross, dot, norm, scale, sub};
+    if points.len() < 3 || band_mm.is_nan() || band_mm <= 0.0 {
+        return None;
+    }
+    let mut state = 0x9E37_79B9u32;
+    let mut draw = || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        points[state as usize % points.len()]
+    };
+    let mut best: Option<(f32, Plane)> = None;
+    for _ in 0..CONSENSUS_PLANES {
+        let (a, b, c) = (draw(), draw(), draw());
+        let n = cross(sub(b, a), sub(c, a));
+        let len = norm(n);
+        if !len.is_finite() || len <= CONSENSUS_MIN_CROSS_MM2 {
+            continue;
+        }
+        let plane = Plane {
+            point_mm: a,
+            normal: scale(n, 1.0 / len),
+        };
+        if dot(plane.normal, a).abs() <= CONSENSUS_MIN_FACING_COS * norm(a) {
+            continue;
+        }
+        let support: f32 = points
+            .iter()
+            .map(|p| {
+                let d = plane.signed_distance_mm(*p) / band_mm;
+                (1.0 - d * d).max(0.0)
+            })
+            .sum();
+        if best.as_ref().is_none_or(|(s, _)| support > *s) {
+            best = Some((support, plane));
+        }
+    }
+    best.map(|(_, plane)| plane)
 }
 
 /// The band of [`ring_runs`] before [`keep_near_plane`]: every unmasked, measured pixel in
@@ -523,13 +639,41 @@ mod tests {
         );
         // A ring too small for a plane is kept whole.
         assert_eq!(
-            keep_near_plane(vec![(10, 5, 7)], &depth, &k, 8.0),
+            keep_near_plane(vec![(10, 5, 7)], &depth, &k, 8.0, CONSENSUS_BAND_MM),
             vec![(10, 5, 7)]
         );
     }
 
     /// A rectangular mask: the exact band; every other row with the default spec; no ring
     /// pixel without depth; no ring without a mask.
+    /// The consensus plane is the one most points lie near, and the same on every call.
+    #[test]
+    fn the_consensus_plane_is_the_larger_surface_and_repeatable() {
+        // Over 60 x 40 mm, 600 points on z = 300 + 0.2 x and, mixed in among them, 400 on a
+        // parallel sheet 20 mm in front.
+        let points: Vec<[f32; 3]> = (0..1000)
+            .map(|i| {
+                let (x, y) = (1.5 * (i % 40) as f32 - 30.0, 1.6 * (i / 40) as f32 - 20.0);
+                let front = if i % 5 < 2 { 20.0 } else { 0.0 };
+                [x, y, 300.0 + 0.2 * x - front]
+            })
+            .collect();
+        let plane = consensus_plane(&points, CONSENSUS_BAND_MM).expect("a plane");
+        assert_eq!(consensus_plane(&points, CONSENSUS_BAND_MM), Some(plane));
+        let n = plane.normal;
+        let want = [0.2f32, 0.0, -1.0];
+        let cos = (n[0] * want[0] + n[2] * want[2]).abs() / (0.04f32 + 1.0).sqrt();
+        assert!(cos > 0.9995, "normal {n:?}");
+        assert!(
+            plane.signed_distance_mm([0.0, 0.0, 300.0]).abs() < 1.0,
+            "{plane:?}"
+        );
+        assert_eq!(consensus_plane(&points[..2], CONSENSUS_BAND_MM), None);
+        // Points in a line span no plane.
+        let line: Vec<[f32; 3]> = (0..50).map(|i| [i as f32, 0.0, 300.0]).collect();
+        assert_eq!(consensus_plane(&line, CONSENSUS_BAND_MM), None);
+    }
+
     #[test]
     fn the_ring_is_the_band_of_distances_around_the_mask() {
         let (w, h) = (120u32, 100u32);

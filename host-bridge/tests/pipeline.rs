@@ -649,6 +649,71 @@ fn the_skin_ring_leaves_out_a_spoon() {
     }
 }
 
+/// The ring's plane starts from its consensus plane (`skin_ring::consensus_plane`), not
+/// from a least-squares plane through every ring pixel: on the regression scenes behind a
+/// spoon (seed 7, 20 per state) the skin plane and the estimate are nearer the truth than
+/// with the least-squares start, and on clean scenes they are no worse.
+#[test]
+fn the_ring_plane_starts_from_its_consensus() {
+    use mouthpose::skin_ring::{RingSpec, DEFAULT_RING};
+    use mouthpose_kernel::geom::towards_camera;
+    let least_squares = RingSpec {
+        consensus_mm: 0.0,
+        ..DEFAULT_RING
+    };
+    for perturb in [Perturb::Spoon, Perturb::None] {
+        let (mut skin, mut estimate) = ([0.0f32; 2], [0.0f32; 2]);
+        let mut n = 0;
+        for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
+            for (i, s) in scenes(state, perturb, 20).iter().enumerate() {
+                let cfg = Config {
+                    state: StatePolicy::Given(kernel_state(state)),
+                    ..Config::default()
+                };
+                let truth = f3(s.truth.normal);
+                let mut planes = [None, None];
+                let mut normals = [[0.0f32; 3]; 2];
+                for (k, spec) in [DEFAULT_RING, least_squares].into_iter().enumerate() {
+                    let mut est = fed(s, &cfg, Some(spec)).unwrap();
+                    let e = est
+                        .finish()
+                        .unwrap_or_else(|e| panic!("{state:?} {perturb:?} {i}: {e}"));
+                    normals[k] = e.pose.normal;
+                    planes[k] = est
+                        .skin()
+                        .plane_near(e.pose.centre_mm[2])
+                        .map(|p| towards_camera(p.plane.normal, e.pose.centre_mm));
+                }
+                if let [Some(a), Some(b)] = planes {
+                    n += 1;
+                    skin[0] += deg(a, truth);
+                    skin[1] += deg(b, truth);
+                    estimate[0] += deg(normals[0], truth);
+                    estimate[1] += deg(normals[1], truth);
+                }
+            }
+        }
+        let mean = |x: [f32; 2]| x.map(|v| v / n.max(1) as f32);
+        let (skin, estimate) = (mean(skin), mean(estimate));
+        eprintln!("{perturb:?}: {n} with a skin plane; consensus / least squares: skin {skin:?}, estimate {estimate:?}");
+        assert!(n >= 55, "{perturb:?}: only {n} of 60 have a skin plane");
+        // Measured when written (consensus / least squares), behind a spoon: skin plane 4.08 /
+        // 4.22, estimate 2.46 / 2.69; clean: skin plane 2.80 / 2.79, estimate 1.151 / 1.146.
+        if perturb == Perturb::Spoon {
+            assert!(skin[0] < skin[1], "{perturb:?}: skin plane {skin:?}");
+            assert!(
+                estimate[0] < estimate[1] - 0.15,
+                "{perturb:?}: {estimate:?}"
+            );
+        } else {
+            assert!(
+                estimate[0] < estimate[1] + 0.05,
+                "{perturb:?}: {estimate:?}"
+            );
+        }
+    }
+}
+
 /// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
