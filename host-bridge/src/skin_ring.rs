@@ -103,6 +103,10 @@ pub const PLANE_PASSES: usize = 3;
 /// development scenes (1,350 of nine sets, `docs/DEVELOPING.md`, twelfth session) 32, 64 and
 /// 256 planes gave the same means within 0.01°.
 pub const CONSENSUS_PLANES: usize = 64;
+/// At most about this many of the ring's pixels (every `n / CONSENSUS_POINTS`-th) are drawn
+/// from and scored by [`consensus_plane`]: the start need only be near the skin, the plane
+/// fits after it take up to [`PLANE_FIT_POINTS`].
+pub const CONSENSUS_POINTS: usize = 512;
 /// The consensus plane's reach, mm: a ring pixel `d` from a plane supports it by
 /// `max(0, 1 - (d / reach)²)` (MSAC's truncated quadratic, so that a plane slanted through
 /// the skin and a spoon alike scores less than the skin's own). Wide enough for the whole band
@@ -289,7 +293,7 @@ pub fn keep_near_plane(
     let sample: Vec<[f32; 3]> = points
         .iter()
         .zip(&keep)
-        .step_by(stride)
+        .step_by(points.len().div_ceil(CONSENSUS_POINTS))
         .filter(|(_, k)| **k)
         .map(|(p, _)| *p)
         .collect();

@@ -697,8 +697,8 @@ fn the_ring_plane_starts_from_its_consensus() {
         let (skin, estimate) = (mean(skin), mean(estimate));
         eprintln!("{perturb:?}: {n} with a skin plane; consensus / least squares: skin {skin:?}, estimate {estimate:?}");
         assert!(n >= 55, "{perturb:?}: only {n} of 60 have a skin plane");
-        // Measured when written (consensus / least squares), behind a spoon: skin plane 4.08 /
-        // 4.22, estimate 2.46 / 2.69; clean: skin plane 2.80 / 2.79, estimate 1.151 / 1.146.
+        // Measured when written (consensus / least squares), behind a spoon: skin plane 4.11 /
+        // 4.22, estimate 2.48 / 2.69; clean: skin plane 2.79 / 2.79, estimate 1.149 / 1.146.
         if perturb == Perturb::Spoon {
             assert!(skin[0] < skin[1], "{perturb:?}: skin plane {skin:?}");
             assert!(
