@@ -309,3 +309,15 @@ pub const DEVIATION_SYMMETRY_EPS: f64 = 8.0;
 /// `f32::EPSILON` times `1 + |a|` turns: `f32` 2 pi is off by 1.7e-7 rad per turn, plus the
 /// roundings of `fmodf` and the shifts; 16.
 pub const WRAP_EPS: f64 = 16.0;
+
+/// The skin ring's consensus plane (`mouthpose::skin_ring::consensus_plane`) on a noisy
+/// patch with outliers in front: every patch point lies within this of it, mm. The consensus
+/// only starts the ring's plane fits, which then take the pixels within its 14 mm reach: a
+/// plane through three noisy patch points (0-0.5 mm noise, at least 10 mm² of triangle) is
+/// tilted by a few degrees, 2-3 mm at the patch's edge; half the reach, 7 mm, leaves the
+/// refits all of the patch.
+pub const CONSENSUS_PATCH_MM: f64 = 7.0;
+
+/// ... and its normal is within this of the patch's, rad (15°: the same tilt, with the
+/// truncated quadratic's weak preference among near planes; the refits fix the rest).
+pub const CONSENSUS_NORMAL_RAD: f64 = 0.2618;
