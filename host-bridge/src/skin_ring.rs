@@ -111,7 +111,8 @@ pub const CONSENSUS_POINTS: usize = 512;
 /// `max(0, 1 - (d / reach)²)` (MSAC's truncated quadratic, so that a plane slanted through
 /// the skin and a spoon alike scores less than the skin's own). Wide enough for the whole band
 /// of curved skin (it curves 5-8 mm back over the ring), so that the start is the face's
-/// surface and not a patch of it; a spoon in front or the nose 10-20 mm off supports it little.
+/// surface and not a patch of it; a spoon in front or the nose 10-20 mm off supports it half
+/// as much as skin on it, or not at all.
 /// Measured with 64 planes on the development scenes (robust, 1 mm, given state; mean degrees
 /// closed / half-open / open, clean and behind a spoon), against the least-squares start
 /// through every ring pixel (clean 1.195 / 1.123 / 1.061, spoon 3.96 / 3.24 / 1.79):
@@ -648,8 +649,6 @@ mod tests {
         );
     }
 
-    /// A rectangular mask: the exact band; every other row with the default spec; no ring
-    /// pixel without depth; no ring without a mask.
     /// The consensus plane is the one most points lie near, and the same on every call.
     #[test]
     fn the_consensus_plane_is_the_larger_surface_and_repeatable() {
@@ -678,6 +677,8 @@ mod tests {
         assert_eq!(consensus_plane(&line, CONSENSUS_BAND_MM), None);
     }
 
+    /// A rectangular mask: the exact band; every other row with the default spec; no ring
+    /// pixel without depth; no ring without a mask.
     #[test]
     fn the_ring_is_the_band_of_distances_around_the_mask() {
         let (w, h) = (120u32, 100u32);

@@ -586,6 +586,51 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
     }
 }
 
+/// Two skin rings against each other on `scenes(state, perturb, n)` (given state): the
+/// number of scenes where both give a skin plane near the estimate's centre, and over those
+/// the mean degrees off the truth of the skin plane (`[with a, with b]`) and of the estimate.
+fn rings_compared(
+    states: &[SynthState],
+    perturb: Perturb,
+    n: u64,
+    rings: [mouthpose::skin_ring::RingSpec; 2],
+) -> (usize, [f32; 2], [f32; 2]) {
+    use mouthpose_kernel::geom::towards_camera;
+    let (mut skin, mut estimate) = ([0.0f32; 2], [0.0f32; 2]);
+    let mut both = 0;
+    for &state in states {
+        for (i, s) in scenes(state, perturb, n).iter().enumerate() {
+            let cfg = Config {
+                state: StatePolicy::Given(kernel_state(state)),
+                ..Config::default()
+            };
+            let truth = f3(s.truth.normal);
+            let mut planes = [None, None];
+            let mut normals = [[0.0f32; 3]; 2];
+            for (k, spec) in rings.into_iter().enumerate() {
+                let mut est = fed(s, &cfg, Some(spec)).unwrap();
+                let e = est
+                    .finish()
+                    .unwrap_or_else(|e| panic!("{state:?} {perturb:?} {i}: {e}"));
+                normals[k] = e.pose.normal;
+                planes[k] = est
+                    .skin()
+                    .plane_near(e.pose.centre_mm[2])
+                    .map(|p| towards_camera(p.plane.normal, e.pose.centre_mm));
+            }
+            if let [Some(a), Some(b)] = planes {
+                both += 1;
+                skin[0] += deg(a, truth);
+                skin[1] += deg(b, truth);
+                estimate[0] += deg(normals[0], truth);
+                estimate[1] += deg(normals[1], truth);
+            }
+        }
+    }
+    let mean = |x: [f32; 2]| x.map(|v| v / both.max(1) as f32);
+    (both, mean(skin), mean(estimate))
+}
+
 /// A spoon held over the lips lies in the skin ring too, in front of the face: the host leaves
 /// out the ring pixels more than 4 mm from the ring's own plane (`skin_ring::keep_near_plane`),
 /// and the skin plane and the estimate behind a spoon get better for it. On the regression
@@ -594,47 +639,19 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
 #[test]
 fn the_skin_ring_leaves_out_a_spoon() {
     use mouthpose::skin_ring::{RingSpec, DEFAULT_RING};
-    use mouthpose_kernel::geom::towards_camera;
     let untrimmed = RingSpec {
         plane_max_mm: 0.0,
         ..DEFAULT_RING
     };
     for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
-        let (mut skin, mut estimate) = ([0.0f32; 2], [0.0f32; 2]);
-        let mut n = 0;
-        for (i, s) in scenes(state, Perturb::Spoon, 12).iter().enumerate() {
-            let cfg = Config {
-                state: StatePolicy::Given(kernel_state(state)),
-                ..Config::default()
-            };
-            let truth = f3(s.truth.normal);
-            let mut planes = [None, None];
-            let mut normals = [[0.0f32; 3]; 2];
-            for (k, spec) in [DEFAULT_RING, untrimmed].into_iter().enumerate() {
-                let mut est = fed(s, &cfg, Some(spec)).unwrap();
-                let e = est
-                    .finish()
-                    .unwrap_or_else(|e| panic!("{state:?} {i}: {e}"));
-                normals[k] = e.pose.normal;
-                planes[k] = est
-                    .skin()
-                    .plane_near(e.pose.centre_mm[2])
-                    .map(|p| towards_camera(p.plane.normal, e.pose.centre_mm));
-            }
-            if let [Some(a), Some(b)] = planes {
-                n += 1;
-                skin[0] += deg(a, truth);
-                skin[1] += deg(b, truth);
-                estimate[0] += deg(normals[0], truth);
-                estimate[1] += deg(normals[1], truth);
-            }
-        }
-        let mean = |x: [f32; 2]| x.map(|v| v / n.max(1) as f32);
-        let (skin, estimate) = (mean(skin), mean(estimate));
+        let (n, skin, estimate) =
+            rings_compared(&[state], Perturb::Spoon, 12, [DEFAULT_RING, untrimmed]);
         eprintln!("{state:?}: {n} with a skin plane; skin {skin:?}, estimate {estimate:?}");
         assert!(n >= 10, "{state:?}: only {n} of 12 have a skin plane");
         // Measured when written (trimmed / untrimmed): skin plane 5.2 / 8.7 (closed), 3.8 /
-        // 4.8 (half-open), 3.9 / 5.1 (open); estimate 3.6 / 7.2, 2.7 / 5.1, 1.6 / 3.6.
+        // 4.8 (half-open), 3.9 / 5.1 (open); estimate 3.6 / 7.2, 2.7 / 5.1, 1.6 / 3.6. With
+        // the consensus start (twelfth session) the trimmed ring gives skin 5.2 / 4.2 / 4.0,
+        // estimate 3.5 / 2.6 / 1.6.
         assert!(skin[0] < skin[1] - 0.3, "{state:?}: skin plane {skin:?}");
         assert!(
             estimate[0] < 0.7 * estimate[1],
@@ -656,45 +673,13 @@ fn the_skin_ring_leaves_out_a_spoon() {
 #[test]
 fn the_ring_plane_starts_from_its_consensus() {
     use mouthpose::skin_ring::{RingSpec, DEFAULT_RING};
-    use mouthpose_kernel::geom::towards_camera;
     let least_squares = RingSpec {
         consensus_mm: 0.0,
         ..DEFAULT_RING
     };
+    let all = [SynthState::Closed, SynthState::HalfOpen, SynthState::Open];
     for perturb in [Perturb::Spoon, Perturb::None] {
-        let (mut skin, mut estimate) = ([0.0f32; 2], [0.0f32; 2]);
-        let mut n = 0;
-        for state in [SynthState::Closed, SynthState::HalfOpen, SynthState::Open] {
-            for (i, s) in scenes(state, perturb, 20).iter().enumerate() {
-                let cfg = Config {
-                    state: StatePolicy::Given(kernel_state(state)),
-                    ..Config::default()
-                };
-                let truth = f3(s.truth.normal);
-                let mut planes = [None, None];
-                let mut normals = [[0.0f32; 3]; 2];
-                for (k, spec) in [DEFAULT_RING, least_squares].into_iter().enumerate() {
-                    let mut est = fed(s, &cfg, Some(spec)).unwrap();
-                    let e = est
-                        .finish()
-                        .unwrap_or_else(|e| panic!("{state:?} {perturb:?} {i}: {e}"));
-                    normals[k] = e.pose.normal;
-                    planes[k] = est
-                        .skin()
-                        .plane_near(e.pose.centre_mm[2])
-                        .map(|p| towards_camera(p.plane.normal, e.pose.centre_mm));
-                }
-                if let [Some(a), Some(b)] = planes {
-                    n += 1;
-                    skin[0] += deg(a, truth);
-                    skin[1] += deg(b, truth);
-                    estimate[0] += deg(normals[0], truth);
-                    estimate[1] += deg(normals[1], truth);
-                }
-            }
-        }
-        let mean = |x: [f32; 2]| x.map(|v| v / n.max(1) as f32);
-        let (skin, estimate) = (mean(skin), mean(estimate));
+        let (n, skin, estimate) = rings_compared(&all, perturb, 20, [DEFAULT_RING, least_squares]);
         eprintln!("{perturb:?}: {n} with a skin plane; consensus / least squares: skin {skin:?}, estimate {estimate:?}");
         assert!(n >= 55, "{perturb:?}: only {n} of 60 have a skin plane");
         // Measured when written (consensus / least squares), behind a spoon: skin plane 4.11 /
