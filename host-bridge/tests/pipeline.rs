@@ -5,7 +5,7 @@
 //! "Accuracy"), not the targets themselves; the targets are measured by `mouthpose eval`.
 
 use mouthpose::synth::{self, MouthState as SynthState, Perturb, SceneSpec};
-use mouthpose_kernel::estimate::QualityFlags;
+use mouthpose_kernel::estimate::{Quality, QualityFlags};
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::pose::angle_between_rad;
 use mouthpose_kernel::voxel::Voxel;
@@ -544,7 +544,9 @@ fn run_fed(
 /// seen from above whose lower border hides behind its crest), the skin ring around the mask
 /// overrules them: the posture faces as the skin does, flagged `skin_facing` and low quality
 /// (`robust::skin_check`; scenes of the sixth session's validation set, seed 70707, and of
-/// fresh-4b, seed 77777: 20-74 deg off without the ring, 2-8 deg with it when measured).
+/// fresh-4b, seed 77777: 20-74 deg off without the ring, 2-8 deg with it when measured). The
+/// centre and the model stay the lips' but where the estimate is made again
+/// (`robust::skin_front`).
 #[test]
 fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
     use mouthpose::skin_ring::DEFAULT_RING;
@@ -581,8 +583,23 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
         );
         assert!(!lips.quality.flags.has(QualityFlags::SKIN_FACING));
         // Only the facing changes: the centre, the state and the fitted model are the lips'.
-        assert_eq!(with.pose.centre_mm, lips.pose.centre_mm, "{name}");
-        assert_eq!((with.state, with.model), (lips.state, lips.model), "{name}");
+        // Unless the lips' estimate lay far in front of the skin (a spoon in their place,
+        // `robust::skin_front`: here 70707 closed 1, centre 23.4 -> 1.6 mm off): then the
+        // estimate was made again without the spoon, and its centre is the nearer one.
+        if with.pose.centre_mm == lips.pose.centre_mm {
+            assert_eq!((with.state, with.model), (lips.state, lips.model), "{name}");
+        } else {
+            let off_mm = |c: [f32; 3]| {
+                let t = f3(s.truth.centre_mm);
+                ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt()
+            };
+            let (before, after) = (off_mm(lips.pose.centre_mm), off_mm(with.pose.centre_mm));
+            assert!(
+                after < 0.5 * before,
+                "{name}: centre {before} -> {after} mm off"
+            );
+            assert!(with.quality.flags.has(QualityFlags::OCCLUDER), "{name}");
+        }
     }
 }
 
@@ -696,6 +713,52 @@ fn the_ring_plane_starts_from_its_consensus() {
                 "{perturb:?}: {estimate:?}"
             );
         }
+    }
+}
+
+/// A spoon that hides most of the mouth took the lips' place: the estimate fitted the spoon,
+/// centred 25-50 mm in front of the face, 38-65° off (the development and fresh sets' worst
+/// spoon scenes, `mouthpose synth --seed 2027` and `--seed 661661`). With the skin ring the
+/// kernel sees that the centre lies far in front of the skin (`robust::skin_front`) and makes
+/// the estimate again without what lies in front: within 6° of the truth, flagged low
+/// quality with an occluder. Without the ring the lips alone still fit the spoon.
+#[test]
+fn an_estimate_far_in_front_of_the_skin_is_made_again() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    let cases = [
+        (2027, SynthState::Closed, 4),
+        (2027, SynthState::HalfOpen, 18),
+        (661661, SynthState::Closed, 6),
+        (661661, SynthState::Closed, 14),
+    ];
+    for (seed, state, index) in cases {
+        let s = scene(seed, state, Perturb::Spoon, index);
+        let name = format!("seed {seed} {state:?} spoon {index}");
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let truth = f3(s.truth.normal);
+        let lips = run_fed(&s, &cfg, None).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let with = run_fed(&s, &cfg, Some(DEFAULT_RING)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let (lips_deg, with_deg) = (deg(lips.pose.normal, truth), deg(with.pose.normal, truth));
+        eprintln!("{name}: lips alone {lips_deg:.2}°, with the ring {with_deg:.2}°");
+        // Measured when written: lips alone 38-115°; with the ring 2.2-5.3°.
+        assert!(
+            lips_deg > 30.0,
+            "{name}: the lips alone {lips_deg}°: not a spoon in their place"
+        );
+        assert!(with_deg < 6.0, "{name}: {with_deg}°");
+        assert!(
+            with.quality.score < Quality::LOW,
+            "{name}: {:?}",
+            with.quality
+        );
+        assert!(
+            with.quality.flags.has(QualityFlags::OCCLUDER),
+            "{name}: {:?}",
+            with.quality
+        );
     }
 }
 

@@ -217,13 +217,12 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         let result = match self.config.mode {
             Mode::Robust => {
                 // Occluders (a spoon) go to the end of the cloud, out of the estimate's slice.
-                let kept = robust::components::drop_occluders(cells, voxel_on);
-                let removed = kept < cells.len();
-                robust::estimate(
-                    &cells[..kept],
+                robust::skin_front::estimate(
+                    cells,
+                    voxel_on,
                     self.config.state,
                     counts,
-                    removed,
+                    &self.skin,
                     contour_sink,
                 )
                 .map(|e| robust::skin_check::apply(e, &self.skin))

@@ -358,6 +358,19 @@ fn hidden_face(
     best
 }
 
+/// Moves the cells `far` holds for to the end of `cells`, keeping the others' order, and
+/// returns how many others there are.
+pub(crate) fn move_to_end(cells: &mut [Voxel], far: impl Fn(&Voxel) -> bool) -> usize {
+    let mut w = 0;
+    for i in 0..cells.len() {
+        if !far(&cells[i]) {
+            cells.swap(w, i);
+            w += 1;
+        }
+    }
+    w
+}
+
 /// Moves occluder voxels to the end of `cells` and returns how many voxels remain in front of
 /// them (the face and everything behind it). `cells` must be sorted by key (as
 /// [`crate::voxel::VoxelGrid::finalize`] leaves them, with down-sampling on); with down-sampling

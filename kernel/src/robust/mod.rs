@@ -17,7 +17,9 @@
 //!    centre when there is no usable border.
 //! 5. **Skin** ([`skin_check`], after the estimate, with a skin ring): the plane of the skin
 //!    around the mask, turned up by a face prior (it faces below the mouth's normal), checks
-//!    the facing and is blended with it.
+//!    the facing and is blended with it. An estimate centred far in front of that plane fitted
+//!    a spoon in the lips' place, and is made again without what lies in front
+//!    ([`skin_front`]).
 //!
 //! Every stage is bounded: fixed bin counts, fixed iteration caps, a few passes over the cloud.
 
@@ -26,6 +28,7 @@ pub(crate) mod components;
 pub(crate) mod contour;
 pub(crate) mod gate;
 pub(crate) mod skin_check;
+pub(crate) mod skin_front;
 
 use crate::error::{Degeneracy, Error};
 use crate::estimate::{Estimate, Mode, Model, PointCounts, Quality, QualityFlags, SpatialConic};

@@ -1,0 +1,85 @@
+//! A spoon in the lips' place: when the robust estimate's centre lies far in front of the
+//! skin around the mouth, what it fitted was not the lips.
+//!
+//! A spoon that hides most of the mouth is the largest component of the cloud and the lips
+//! left beside it are fragments too small for the occluder split's hidden-face rule
+//! ([`super::components`]), so the estimate fits the spoon's bowl or handle (the synthetic
+//! development and fresh sets' worst spoon scenes, 38-115° off). The skin ring, outside the
+//! mask, still says where the face is: its plane from the ring's bins between the estimate's
+//! depth and [`crate::skin::GATE_MM`] x 2 behind it ([`crate::skin::SkinRing::plane_near`]).
+//! The mouth's own voxels lie up to 9.5 mm (median over scenes), 11-12 mm (95th percentile)
+//! and 20 mm (the largest) in front of the skin's plane on 600 clean development scenes, and
+//! a fitted centre less: an estimate centred more than [`CENTRE_FRONT_MM`] in front of it is
+//! on something else. The voxels the estimate worked on that lie more than [`CUT_FRONT_MM`]
+//! in front of the skin are then set aside, the occluder split runs again on the rest and the
+//! estimate is made again, flagged [`crate::estimate::QualityFlags::OCCLUDER`] (its error, if
+//! it fails, is the frame's). A depth limit for every frame was tried and not kept: each limit
+//! from 15 to 40 mm fixed some spoons and broke others (`docs/DEVELOPING.md`, twelfth
+//! session); here only estimates that are already off are made again.
+//!
+//! Bounded: at most two estimates and one pass over the cloud more. Flash: about 0.5 KiB on
+//! the M4F (docs/BENCHMARKS.md).
+
+use super::components::drop_occluders;
+use crate::error::Error;
+use crate::estimate::{Estimate, PointCounts};
+use crate::skin::{SkinRing, GATE_MM};
+use crate::state::StatePolicy;
+use crate::voxel::Voxel;
+
+/// An estimate centred more than this in front of the skin ring's plane is not on the lips,
+/// mm. Measured with [`CUT_FRONT_MM`] at 15 mm (1,350 development scenes, robust, 1 mm; mean
+/// degrees behind a spoon, closed / half-open / open, from 3.67 / 2.95 / 1.82): 15 mm 2.61 /
+/// 2.47 / 1.82 but held-out half-open behind a spoon 1.97 -> 2.29 (estimates on the lips,
+/// made again), **20 mm** 2.83 / 2.52 / 1.82 with held-out unchanged, 25 mm 3.64 / 2.52 / 1.82.
+/// No clean or poor-segmentation scene of the development, held-out or three fresh sets moves.
+/// (The scan took the skin's plane round the ring's most populated bins and sorted the whole
+/// cloud again; the kept plane behind the centre, 0.1 KiB less flash, gives the same at 20 mm
+/// but leaves fresh-12's `half_open_spoon_0029` as it was, 60° off and flagged low.)
+pub const CENTRE_FRONT_MM: f32 = 20.0;
+/// ... and then the voxels more than this in front of it are set aside, mm (20 mm: the same
+/// on the development scenes, fresh-12's half-open mouths behind a spoon 2.20 -> 2.30).
+pub const CUT_FRONT_MM: f32 = 15.0;
+
+/// The robust estimate of the down-sampled cloud `cells` (key-sorted, as the grid leaves it),
+/// occluders split off first ([`drop_occluders`]), made again without what lies far in front
+/// of the skin of `ring` when its centre does (see the module doc). With a contour sink
+/// (figures and exports) the kept estimate is made once more, so that the sink sees its
+/// contour only.
+pub(crate) fn estimate(
+    cells: &mut [Voxel],
+    voxel_on: bool,
+    policy: StatePolicy,
+    counts: PointCounts,
+    ring: &SkinRing,
+    contour_sink: Option<&mut dyn FnMut([f32; 3])>,
+) -> Result<Estimate, Error> {
+    let mut kept = drop_occluders(cells, voxel_on);
+    let mut removed = kept < cells.len();
+    let mut first_pass = true;
+    // At most two passes: the second without what lies far in front of the skin.
+    let estimate = loop {
+        let e = super::estimate(&cells[..kept], policy, counts, removed, None);
+        // The skin behind the centre: the ring's bins from its depth to 50 mm behind it.
+        let skin = match &e {
+            Ok(first) if first_pass => ring
+                .plane_near(first.pose.centre_mm[2] + GATE_MM)
+                .map(|s| s.plane)
+                .filter(|s| s.signed_distance_mm(first.pose.centre_mm) > CENTRE_FRONT_MM),
+            _ => None,
+        };
+        first_pass = false;
+        let Some(s) = skin else {
+            break e;
+        };
+        let near = super::components::move_to_end(&mut cells[..kept], |c| {
+            s.signed_distance_mm(c.centroid_mm()) > CUT_FRONT_MM
+        });
+        kept = drop_occluders(&mut cells[..near], voxel_on);
+        removed = true;
+    };
+    match contour_sink {
+        Some(sink) => super::estimate(&cells[..kept], policy, counts, removed, Some(sink)),
+        None => estimate,
+    }
+}
