@@ -291,16 +291,18 @@ pub fn keep_near_plane(
     let in_gate = |p: &[f32; 3]| (p[2] - median_mm).abs() < RING_DEPTH_GATE_MM;
     let mut keep: Vec<bool> = points.iter().map(in_gate).collect();
     let stride = points.len().div_ceil(PLANE_FIT_POINTS);
-    let sample: Vec<[f32; 3]> = points
-        .iter()
-        .zip(&keep)
-        .step_by(points.len().div_ceil(CONSENSUS_POINTS))
-        .filter(|(_, k)| **k)
-        .map(|(p, _)| *p)
-        .collect();
-    if let Some(start) = consensus_plane(&sample, consensus_mm) {
-        for (p, k) in points.iter().zip(keep.iter_mut()) {
-            *k = in_gate(p) && start.signed_distance_mm(*p).abs() <= consensus_mm;
+    if consensus_mm > 0.0 {
+        let sample: Vec<[f32; 3]> = points
+            .iter()
+            .zip(&keep)
+            .step_by(points.len().div_ceil(CONSENSUS_POINTS))
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect();
+        if let Some(start) = consensus_plane(&sample, consensus_mm) {
+            for (p, k) in points.iter().zip(keep.iter_mut()) {
+                *k = in_gate(p) && start.signed_distance_mm(*p).abs() <= consensus_mm;
+            }
         }
     }
     for _ in 0..PLANE_PASSES {

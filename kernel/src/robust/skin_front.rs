@@ -57,7 +57,8 @@ pub(crate) fn estimate(
     let mut kept = drop_occluders(cells, voxel_on);
     let mut removed = kept < cells.len();
     let mut first_pass = true;
-    // At most two passes: the second without what lies far in front of the skin.
+    // At most two passes: the second without what lies far in front of the skin. A loop, so
+    // that the firmware has one call of the estimate here (two cost the flash it lacks).
     let estimate = loop {
         let e = super::estimate(&cells[..kept], policy, counts, removed, None);
         // The skin behind the centre: the ring's bins from its depth to 50 mm behind it.
