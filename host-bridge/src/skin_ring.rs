@@ -4,7 +4,7 @@
 //!
 //! The ring is the set of unmasked pixels whose Euclidean distance (in pixels) to the nearest
 //! masked pixel lies in `(inner, outer]`, the two radii converted from millimetres at the
-//! masked pixels' median depth (`r_px = r_mm * fx / z`). Exact distances, computed in the mask's
+//! face's depth in the mask ([`face_depth_mm`], `r_px = r_mm * fx / z`). Exact distances, computed in the mask's
 //! bounding box grown by the outer radius only, in O(pixels of the box) and row-major passes
 //! only: per pixel the distance along its column to the nearest masked pixel (a sweep down and
 //! one up), then per output row the lower envelope of the columns' parabolas (Felzenszwalb and
@@ -13,7 +13,7 @@
 //! A mask that leaks (a strip of face from the mouth out to the background, a segmenter's
 //! common failure) would give a ring along both sides of the strip, over the chin or the cheek,
 //! whose plane is 7-10° off the mouth's. Where more than [`LEAK_MIN_FRACTION`] of the masked
-//! pixels lie [`LEAK_BEHIND_MM`] or more behind their median depth, the ring is kept only
+//! pixels lie [`LEAK_BEHIND_MM`] or more behind the face's depth, the ring is kept only
 //! within [`LEAK_RING_REACH_MM`] plus the ring's outer radius of the mouth's place in the image
 //! ([`leak_centre_px`]). Measured (tenth session, `docs/DEVELOPING.md`): on 57 leaking masks of
 //! three sets the robust mode's mean error went 12.95 -> 6.19° (closed), 8.39 -> 3.58
@@ -137,11 +137,11 @@ const CONSENSUS_MIN_CROSS_MM2: f32 = 20.0;
 const CONSENSUS_MIN_FACING_COS: f32 = 0.342;
 
 /// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
-/// more behind the median depth of them all. Of the 149 leaking masks of the tenth session's
+/// more behind the face's depth ([`face_depth_mm`]). Of the 149 leaking masks of the tenth session's
 /// sets 142 have 5-50 % there (the other 7 reach no background that far); of 661 clean,
 /// eroded, dilated and spoon masks the most is 3.5 % (a dilated mask at the face's edge).
 pub const LEAK_MIN_FRACTION: f32 = 0.05;
-/// How far behind the masked pixels' median depth a masked pixel is background, mm (an
+/// How far behind the face's depth a masked pixel is background, mm (an
 /// opening's cavity lies 15-40 mm behind the lips, a wall 0.4-1 m behind the face).
 pub const LEAK_BEHIND_MM: f32 = 150.0;
 /// The window of the mean shift that finds the mouth in a leaking mask, radius in mm.
@@ -156,9 +156,39 @@ pub const LEAK_MEAN_SHIFT_STEPS: usize = 8;
 /// bins placed round the face, the ring along the whole strip).
 pub const LEAK_RING_REACH_MM: f32 = 20.0;
 
+/// The share of a mask's measured pixels nearer than which its face lies: the near end of the
+/// depths, not their median, is on the face even when a leak has put more than half the mask on
+/// the background. A spoon in the mask lies in front of the face, but within about 50 mm of it,
+/// and a pixel in front of the face is rare (flying pixels lie between it and the background).
+pub const FACE_NEAR_FRACTION: f32 = 0.1;
+
+/// The depth of the face in a mask, mm: the median of the masked depths (`depths`, in the
+/// frame's units of `depth_unit_mm`; reordered) that lie less than [`LEAK_BEHIND_MM`] behind
+/// the [`FACE_NEAR_FRACTION`] nearest. The ring's radii in pixels and the leak test are taken at
+/// this depth. For a mask on the face alone it is the median (within 3 mm on the 1,995 scenes
+/// of the development, held-out and fresh sets without a leak); of their 165 leaking masks it
+/// moved 3 whose leak covered more than half the mask (background 850-1,300 mm, face 240-350),
+/// whose median had placed the face on the background: the leak was not seen and the ring's
+/// radii were 2.5-4 times too small (held-out `open_poor_seg_0006`: the skin plane 7.6° off).
+/// NaN when `depths` is empty.
+pub fn face_depth_mm(depths: &mut [u16], depth_unit_mm: f32) -> f32 {
+    if depths.is_empty() {
+        return f32::NAN;
+    }
+    let near_at = ((depths.len() as f32 * FACE_NEAR_FRACTION) as usize).min(depths.len() - 1);
+    let near_mm = f32::from(*depths.select_nth_unstable(near_at).1) * depth_unit_mm;
+    let mut face: Vec<u16> = depths
+        .iter()
+        .copied()
+        .filter(|&d| f32::from(d) * depth_unit_mm < near_mm + LEAK_BEHIND_MM)
+        .collect();
+    let mid = face.len() / 2;
+    f32::from(*face.select_nth_unstable(mid).1) * depth_unit_mm
+}
+
 /// Where the mouth lies in the image when the mask leaks to the background, pixel
 /// coordinates `[u, v]`; `None` when it does not leak ([`LEAK_MIN_FRACTION`]). `z_mm` is the
-/// masked pixels' median depth. The mask's face part (masked, not [`LEAK_BEHIND_MM`] behind
+/// face's depth ([`face_depth_mm`]). The mask's face part (masked, not [`LEAK_BEHIND_MM`] behind
 /// `z_mm`) pixel farthest from the background part's centroid is the far end of the mask from
 /// where it reached the background: the mouth, or its far corner. [`LEAK_MEAN_SHIFT_STEPS`]
 /// steps of a mean shift over the face part (window [`LEAK_WINDOW_MM`]) move it into the
@@ -420,8 +450,7 @@ fn band_runs(
     if masked_depths.is_empty() {
         return ring;
     }
-    let mid = masked_depths.len() / 2;
-    let z_mm = f32::from(*masked_depths.select_nth_unstable(mid).1) * intrinsics.depth_unit_mm;
+    let z_mm = face_depth_mm(&mut masked_depths, intrinsics.depth_unit_mm);
     if !z_mm.is_finite() || z_mm <= 0.0 {
         return ring;
     }
@@ -727,14 +756,24 @@ mod tests {
     }
 
     /// A mouth (an ellipse 80 x 28 px at (80, 100), 200 mm away: 2 px per mm) whose mask leaks
-    /// along a 10 px strip to the right, onto a wall 1 m away from u = 200 on, ending in a blob.
+    /// along a 10 px strip to the right, onto a wall 1 m away from u = 200 on, ending in a blob
+    /// 12 px across.
     fn leaking_frame(wall_from_u: u32) -> (Intrinsics, DepthImage, MaskImage) {
+        leaking_frame_with_blob(wall_from_u, 12.0)
+    }
+
+    /// [`leaking_frame`] with a blob `blob_radius_px` across.
+    fn leaking_frame_with_blob(
+        wall_from_u: u32,
+        blob_radius_px: f32,
+    ) -> (Intrinsics, DepthImage, MaskImage) {
         let in_mouth = |u: u32, v: u32| {
             ((u as f32 - 80.0) / 40.0).powi(2) + ((v as f32 - 100.0) / 14.0).powi(2) <= 1.0
         };
         let in_strip = |u: u32, v: u32| (80..240).contains(&u) && (95..105).contains(&v);
-        let in_blob =
-            |u: u32, v: u32| (u as f32 - 240.0).powi(2) + (v as f32 - 100.0).powi(2) <= 144.0;
+        let in_blob = |u: u32, v: u32| {
+            (u as f32 - 240.0).powi(2) + (v as f32 - 100.0).powi(2) <= blob_radius_px.powi(2)
+        };
         let (k, mut depth, mask) = flat_frame(300, 200, |u, v| {
             in_mouth(u, v) || in_strip(u, v) || in_blob(u, v)
         });
@@ -752,13 +791,54 @@ mod tests {
     #[test]
     fn a_leaking_mask_keeps_the_ring_near_the_mouth() {
         let (k, depth, mask) = leaking_frame(200);
-        let c = leak_centre_px(&depth, &mask, &k, 200.0).expect("a leak");
+        assert_ring_near_the_mouth(&k, &depth, &mask);
+    }
+
+    /// A leak that puts most of the mask on the wall (a blob 80 px across: 60 % of the mask) is
+    /// seen, and the ring's radii are taken at the face's depth, not the wall's: the same ring
+    /// near the mouth. With the masked pixels' median depth (1 m) the leak went unseen and the
+    /// ring was a fifth as wide, along the whole strip.
+    #[test]
+    fn a_leak_onto_most_of_the_mask_is_seen() {
+        let (k, depth, mask) = leaking_frame_with_blob(200, 40.0);
+        let mut masked: Vec<u16> = mask
+            .data
+            .iter()
+            .zip(&depth.data)
+            .filter(|(m, d)| **m != 0 && **d != 0)
+            .map(|(_, d)| *d)
+            .collect();
+        let wall = masked.iter().filter(|d| **d == 10_000).count();
+        assert!(2 * wall > masked.len(), "{wall} of {}", masked.len());
+        assert_eq!(face_depth_mm(&mut masked, k.depth_unit_mm), 200.0);
+        assert_ring_near_the_mouth(&k, &depth, &mask);
+    }
+
+    /// The face's depth: the median of the depths near the nearest tenth, NaN for none.
+    #[test]
+    fn the_face_depth_is_the_near_part_of_the_mask() {
+        // 0.1 mm units: 30 % at 300 mm (of which a third 20 mm behind), 70 % at 1.2 m.
+        let mut depths: Vec<u16> = [3_000u16; 20]
+            .into_iter()
+            .chain([3_200; 10])
+            .chain([12_000; 70])
+            .collect();
+        assert_eq!(face_depth_mm(&mut depths, 0.1), 300.0);
+        let mut face_only = vec![3_200u16, 3_000, 3_100];
+        assert_eq!(face_depth_mm(&mut face_only, 0.1), 310.0);
+        assert!(face_depth_mm(&mut [], 0.1).is_nan());
+    }
+
+    /// The ring of a mouth at (80, 100) leaking to the right ([`leaking_frame`]) is near the
+    /// mouth only.
+    fn assert_ring_near_the_mouth(k: &Intrinsics, depth: &DepthImage, mask: &MaskImage) {
+        let c = leak_centre_px(depth, mask, k, 200.0).expect("a leak");
         assert!(
             ((c[0] - 80.0) / 40.0).powi(2) + ((c[1] - 100.0) / 14.0).powi(2) <= 1.0,
             "the mouth's place {c:?} is not in the mouth"
         );
         let reach_px = LEAK_RING_REACH_MM * 2.0 + DEFAULT_RING.outer_mm * 2.0;
-        let ring = ring_mask(&depth, &mask, &k, EVERY_ROW);
+        let ring = ring_mask(depth, mask, k, EVERY_ROW);
         let mut far_corner = 0;
         for (i, _) in ring.iter().enumerate().filter(|(_, r)| **r != 0) {
             let (u, v) = ((i % 300) as f32, (i / 300) as f32);
@@ -773,7 +853,7 @@ mod tests {
         assert!(far_corner > 50, "{far_corner}");
         // The same mask on a face without the wall (no leak) has its ring along the strip.
         let (k2, flat, _) = flat_frame(300, 200, |_, _| false);
-        let plain = ring_mask(&flat, &mask, &k2, EVERY_ROW);
+        let plain = ring_mask(&flat, mask, &k2, EVERY_ROW);
         assert!((0..200).any(|v| plain[v * 300 + 200] != 0));
         assert!((0..200).all(|v| ring[v * 300 + 200] == 0));
     }

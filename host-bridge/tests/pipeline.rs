@@ -762,6 +762,43 @@ fn an_estimate_far_in_front_of_the_skin_is_made_again() {
     }
 }
 
+/// A mask that leaks onto the background over more than half its pixels (fresh-12, seed
+/// 20261224, closed with poor segmentation, scene 11: 50 % of the mask 0.75 m behind the face):
+/// the ring is taken at the face's depth (`skin_ring::face_depth_mm`), sees the leak and stays
+/// near the mouth. Measured when written: 8.3° off with the masked pixels' median depth (the
+/// ring a quarter as wide, along the strip), 3.4° now.
+#[test]
+fn a_mask_mostly_on_the_background_still_gets_the_skin_near_the_mouth() {
+    use mouthpose::skin_ring::{face_depth_mm, DEFAULT_RING, LEAK_BEHIND_MM};
+    let s = scene(20261224, SynthState::Closed, Perturb::PoorSeg, 11);
+    let mut masked: Vec<u16> = s
+        .mask
+        .data
+        .iter()
+        .zip(&s.depth.data)
+        .filter(|(m, d)| **m != 0 && **d != 0)
+        .map(|(_, d)| *d)
+        .collect();
+    let unit_mm = s.intrinsics.depth_unit_mm;
+    let face_mm = face_depth_mm(&mut masked, unit_mm);
+    let behind = masked
+        .iter()
+        .filter(|d| f32::from(**d) * unit_mm > face_mm + LEAK_BEHIND_MM)
+        .count();
+    assert!(
+        2 * behind >= masked.len(),
+        "{behind} of {} on the background: not the scene this test is about",
+        masked.len()
+    );
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::Closed),
+        ..Config::default()
+    };
+    let est = run_fed(&s, &cfg, Some(DEFAULT_RING)).expect("an estimate");
+    let err = deg(est.pose.normal, f3(s.truth.normal));
+    assert!(err < 5.0, "{err}°");
+}
+
 /// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
