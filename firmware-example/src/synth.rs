@@ -67,13 +67,14 @@ impl OpenMouth {
             });
         debug_assert!(normalize(cross(frame.x, frame.y)).is_some());
         let step = core::f32::consts::TAU * R2_A1;
+        let (sin_step, cos_step) = mouthpose_kernel::math::sin_cos(step);
         Points {
             scene: *self,
             frame,
             i: 0,
             rng: 0x9E37_79B9,
             rot: [-1.0, 0.0],
-            step: [libm::cosf(step), libm::sinf(step)],
+            step: [cos_step, sin_step],
         }
     }
 }

@@ -135,8 +135,8 @@ fn estimate_in_state(
         (e.centre_mm, e.semi_major_mm, e.semi_minor_mm, e.angle_rad)
     };
     let sample = |t: f32| {
-        let (ct, st) = (libm::cosf(t), libm::sinf(t));
-        let (ca, sa) = (libm::cosf(angle), libm::sinf(angle));
+        let (st, ct) = crate::math::sin_cos(t);
+        let (sa, ca) = crate::math::sin_cos(angle);
         let x = centre2[0] + a_mm * ct * ca - b_mm * st * sa;
         let y = centre2[1] + a_mm * ct * sa + b_mm * st * ca;
         [x, y, z_on_plane(x, y)]

@@ -93,9 +93,9 @@ pub fn euler_zyx_from_rotation(r: &[[f32; 3]; 3]) -> [f32; 3] {
 
 /// Rotation `Rz(theta) Ry(phi) Rx(omega)` from `[theta, phi, omega]` (radians), row-major.
 pub fn rotation_from_euler_zyx(e: [f32; 3]) -> [[f32; 3]; 3] {
-    let (sz, cz) = (libm::sinf(e[0]), libm::cosf(e[0]));
-    let (sy, cy) = (libm::sinf(e[1]), libm::cosf(e[1]));
-    let (sx, cx) = (libm::sinf(e[2]), libm::cosf(e[2]));
+    let (sz, cz) = crate::math::sin_cos(e[0]);
+    let (sy, cy) = crate::math::sin_cos(e[1]);
+    let (sx, cx) = crate::math::sin_cos(e[2]);
     [
         [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
         [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],

@@ -39,9 +39,10 @@ impl Circle2 {
     /// The point at parameter `t_rad`: `centre + r (cos t, sin t)`, millimetres.
     #[inline]
     pub fn point_at(&self, t_rad: f32) -> [f32; 2] {
+        let (s, c) = crate::math::sin_cos(t_rad);
         [
-            self.centre_mm[0] + self.radius_mm * libm::cosf(t_rad),
-            self.centre_mm[1] + self.radius_mm * libm::sinf(t_rad),
+            self.centre_mm[0] + self.radius_mm * c,
+            self.centre_mm[1] + self.radius_mm * s,
         ]
     }
 
@@ -356,7 +357,7 @@ impl Frame2 {
         }
         // Third pass: the spread across the principal axis, directly.
         let angle = 0.5 * libm::atan2f(2.0 * sxy, sxx - syy);
-        let (sin, cos) = (libm::sinf(angle), libm::cosf(angle));
+        let (sin, cos) = crate::math::sin_cos(angle);
         let mut s_minor = 0.0f32;
         for p in points_again {
             let (dx, dy) = (p[0] - origin_mm[0], p[1] - origin_mm[1]);

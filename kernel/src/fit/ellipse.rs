@@ -78,9 +78,9 @@ impl Ellipse2 {
     /// `centre + R(angle) (semi_major cos t, semi_minor sin t)`, millimetres.
     #[inline]
     pub fn point_at(&self, t_rad: f32) -> [f32; 2] {
-        let (s, c) = (libm::sinf(self.angle_rad), libm::cosf(self.angle_rad));
-        let u = self.semi_major_mm * libm::cosf(t_rad);
-        let v = self.semi_minor_mm * libm::sinf(t_rad);
+        let (s, c) = crate::math::sin_cos(self.angle_rad);
+        let (st, ct) = crate::math::sin_cos(t_rad);
+        let (u, v) = (self.semi_major_mm * ct, self.semi_minor_mm * st);
         [
             self.centre_mm[0] + c * u - s * v,
             self.centre_mm[1] + s * u + c * v,
@@ -95,7 +95,7 @@ impl Ellipse2 {
     /// Far from the origin (hundreds of millimetres) these f32 coefficients cancel badly when
     /// evaluated; use [`Ellipse2::distance_mm`] to measure points.
     pub fn to_conic(&self) -> [f32; 6] {
-        let (s, c) = (libm::sinf(self.angle_rad), libm::cosf(self.angle_rad));
+        let (s, c) = crate::math::sin_cos(self.angle_rad);
         let ia2 = 1.0 / (self.semi_major_mm * self.semi_major_mm);
         let ib2 = 1.0 / (self.semi_minor_mm * self.semi_minor_mm);
         let a = c * c * ia2 + s * s * ib2;
@@ -135,7 +135,7 @@ impl Ellipse2 {
     /// by [`FOOT_POINT_ITERATIONS`] iterations of a trigonometry-free solver, see
     /// [`Ellipse2::signed_distance_mm`]).
     pub fn foot_point_mm(&self, p_mm: [f32; 2]) -> [f32; 2] {
-        let (s, c) = (libm::sinf(self.angle_rad), libm::cosf(self.angle_rad));
+        let (s, c) = crate::math::sin_cos(self.angle_rad);
         let (dx, dy) = (p_mm[0] - self.centre_mm[0], p_mm[1] - self.centre_mm[1]);
         let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
         let f = foot_point_local(self.semi_major_mm, self.semi_minor_mm, u, v);
@@ -168,15 +168,14 @@ impl Ellipse2 {
 
     /// The ellipse with the sine and cosine of its angle worked out once, for measuring many
     /// points: [`PreparedEllipse::signed_distance_mm`] equals
-    /// [`Ellipse2::signed_distance_mm`] bit for bit without two `libm` trigonometric calls
-    /// per point (which the M4F's single-precision FPU computes in software `f64`, about
-    /// 1,000 instructions per call).
+    /// [`Ellipse2::signed_distance_mm`] bit for bit without a sine and a cosine per point.
     #[inline]
     pub fn prepared(&self) -> PreparedEllipse {
+        let (sin, cos) = crate::math::sin_cos(self.angle_rad);
         PreparedEllipse {
             ellipse: *self,
-            sin: libm::sinf(self.angle_rad),
-            cos: libm::cosf(self.angle_rad),
+            sin,
+            cos,
         }
     }
 
@@ -404,7 +403,7 @@ where
         if !in_domain || !x.iter().all(|v| v.is_finite()) {
             return None;
         }
-        let (s, c) = (libm::sinf(x[4]), libm::cosf(x[4]));
+        let (s, c) = crate::math::sin_cos(x[4]);
         let mut ne = NormalEquations::<5>::zero();
         for p in points.clone() {
             let q = frame.to_local(p);

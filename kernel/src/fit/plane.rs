@@ -147,7 +147,8 @@ pub fn fit_z_regression<I: Iterator<Item = [f32; 3]> + Clone>(
     // The x-y spread across its principal axis, measured point by point (see
     // `spread_across_mm2`: the determinant alone cancels to noise for points at two places).
     let angle = 0.5 * libm::atan2f(2.0 * c[0][1], c[0][0] - c[1][1]);
-    let axis = [libm::cosf(angle), libm::sinf(angle), 0.0];
+    let (sin, cos) = crate::math::sin_cos(angle);
+    let axis = [cos, sin, 0.0];
     let flat = points.map(|p| [p[0], p[1], 0.0]);
     let mean_xy = [m.mean_mm[0], m.mean_mm[1], 0.0];
     let across = spread_across_mm2(flat, mean_xy, axis);

@@ -229,13 +229,16 @@ impl Curve {
     }
     fn normaliser(&self) -> Normaliser {
         match self {
-            Curve::Ellipse(e) => Normaliser {
-                centre: e.centre_mm,
-                cos: libm::cosf(e.angle_rad),
-                sin: libm::sinf(e.angle_rad),
-                a_mm: e.semi_major_mm.max(1.0),
-                b_mm: e.semi_minor_mm.max(1.0),
-            },
+            Curve::Ellipse(e) => {
+                let (sin, cos) = crate::math::sin_cos(e.angle_rad);
+                Normaliser {
+                    centre: e.centre_mm,
+                    cos,
+                    sin,
+                    a_mm: e.semi_major_mm.max(1.0),
+                    b_mm: e.semi_minor_mm.max(1.0),
+                }
+            }
             Curve::Circle(c) => Normaliser {
                 a_mm: c.radius_mm.max(1.0),
                 b_mm: c.radius_mm.max(1.0),
@@ -440,7 +443,7 @@ impl Bowl {
             return 0.0;
         }
         let step = core::f32::consts::TAU / RIM_SAMPLES as f32;
-        let (sin_step, cos_step) = (libm::sinf(step), libm::cosf(step));
+        let (sin_step, cos_step) = crate::math::sin_cos(step);
         let (mut cos_t, mut sin_t) = (1.0f32, 0.0f32);
         let (mut sum, mut length) = (0.0f32, 0.0f32);
         for _ in 0..RIM_SAMPLES {
@@ -884,7 +887,10 @@ fn open_estimate(
 ) -> Result<Estimate, Error> {
     let centre2 = r.curve.centre();
     let axis = match r.curve {
-        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+        Curve::Ellipse(e) => {
+            let (sin, cos) = crate::math::sin_cos(e.angle_rad);
+            (cos, sin)
+        }
         Curve::Circle(_) => (1.0, 0.0),
     };
     let plane = contour_plane(&mut r.contour, centre2, axis)?;
@@ -1298,7 +1304,10 @@ fn outer_border(
     }
     let centre = o.curve.centre();
     let axis = match o.curve {
-        Curve::Ellipse(e) => (libm::cosf(e.angle_rad), libm::sinf(e.angle_rad)),
+        Curve::Ellipse(e) => {
+            let (sin, cos) = crate::math::sin_cos(e.angle_rad);
+            (cos, sin)
+        }
         Curve::Circle(_) => (1.0, 0.0),
     };
     let f = &a.frame;
