@@ -101,6 +101,13 @@ firmware() {
             echo "firmware: core::fmt float formatting is linked in: a panic message formats an f32 (look for clamp / unwrap / expect / assert in the kernel)" >&2
             exit 1
         fi
+        # Nor any f64 arithmetic: the M4F's FPU is single precision, so each f64 operation is a
+        # software routine (libm's sinf, cosf and hypotf once pulled 5 KB of them in; the
+        # kernel's math::sin_cos and math::hypot stay in f32).
+        if grep -aq -e __aeabi_dadd -e __aeabi_dmul -e __aeabi_f2d target/thumbv7em-none-eabihf/release/mouthpose-firmware-example; then
+            echo "firmware: software f64 arithmetic is linked in (an f64 operation, or a libm function that computes in f64: use mouthpose_kernel::math)" >&2
+            exit 1
+        fi
     )
     log "firmware: qemu-selftest.sh"
     timeout 600 firmware-example/qemu-selftest.sh
