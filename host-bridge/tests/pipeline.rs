@@ -730,6 +730,9 @@ fn an_estimate_far_in_front_of_the_skin_is_made_again() {
         (2027, SynthState::HalfOpen, 18),
         (661661, SynthState::Closed, 6),
         (661661, SynthState::Closed, 14),
+        // A spoon 51 mm in front of the mouth: the skin lies beyond the bins behind the
+        // estimate's centre, but in the ring's densest ones (60° off with the former).
+        (20261224, SynthState::HalfOpen, 29),
     ];
     for (seed, state, index) in cases {
         let s = scene(seed, state, Perturb::Spoon, index);
@@ -743,7 +746,7 @@ fn an_estimate_far_in_front_of_the_skin_is_made_again() {
         let with = run_fed(&s, &cfg, Some(DEFAULT_RING)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let (lips_deg, with_deg) = (deg(lips.pose.normal, truth), deg(with.pose.normal, truth));
         eprintln!("{name}: lips alone {lips_deg:.2}°, with the ring {with_deg:.2}°");
-        // Measured when written: lips alone 38-115°; with the ring 2.2-5.3°.
+        // Measured when written: lips alone 38-115°; with the ring 1.3-5.3°.
         assert!(
             lips_deg > 30.0,
             "{name}: the lips alone {lips_deg}°: not a spoon in their place"

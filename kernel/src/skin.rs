@@ -184,6 +184,19 @@ impl SkinRing {
         self.bins[k as usize].add(d);
     }
 
+    /// The middle of the bin holding the most ring points, mm (camera z); `None` before the
+    /// first ring point.
+    pub fn densest_depth_mm(&self) -> Option<f32> {
+        let origin = self.origin_mm?;
+        let mut best = (0u32, 0usize);
+        for (k, bin) in self.bins.iter().enumerate() {
+            if bin.count > best.0 {
+                best = (bin.count, k);
+            }
+        }
+        Some(origin[2] - 0.5 * SPAN_MM + (best.1 as f32 + 0.5) * BIN_MM)
+    }
+
     /// Ring points offered this frame.
     pub fn offered(&self) -> u32 {
         self.offered
@@ -283,6 +296,26 @@ mod tests {
         assert_eq!(s.count, 400);
         assert!(dot(s.plane.normal, n) > 0.9999, "{s:?}");
         assert!(s.plane.signed_distance_mm(c).abs() < 0.05, "{s:?}");
+    }
+
+    /// The densest bin is the skin's, wherever the mouth points put the origin, and the plane
+    /// round it is the skin's; a sparser patch 40 mm in front (a spoon's rim the host's trim
+    /// kept) does not move it.
+    #[test]
+    fn the_densest_bin_is_the_skins() {
+        let n = normalize([0.1, 0.2, -0.97]).unwrap();
+        let mut ring = SkinRing::new();
+        assert_eq!(ring.densest_depth_mm(), None);
+        ring.set_origin([0.0, 0.0, 285.0]);
+        annulus([5.0, 0.0, 305.0], n).for_each(|p| ring.push(p));
+        annulus([5.0, 0.0, 265.0], [0.0, 0.0, -1.0])
+            .step_by(4)
+            .for_each(|p| ring.push(p));
+        let z = ring.densest_depth_mm().expect("a bin");
+        assert!((z - 305.0).abs() <= BIN_MM, "{z}");
+        let s = ring.plane_near(z).expect("a plane");
+        assert_eq!(s.count, 400);
+        assert!(dot(s.plane.normal, n) > 0.9999, "{s:?}");
     }
 
     #[test]

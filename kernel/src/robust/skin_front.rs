@@ -5,8 +5,10 @@
 //! left beside it are fragments too small for the occluder split's hidden-face rule
 //! ([`super::components`]), so the estimate fits the spoon's bowl or handle (the synthetic
 //! development and fresh sets' worst spoon scenes, 38-115° off). The skin ring, outside the
-//! mask, still says where the face is: its plane from the ring's bins between the estimate's
-//! depth and [`crate::skin::GATE_MM`] x 2 behind it ([`crate::skin::SkinRing::plane_near`]).
+//! mask, still says where the face is: its plane from the ring's bins within
+//! [`crate::skin::GATE_MM`] of its most populated one ([`crate::skin::SkinRing::densest_depth_mm`],
+//! [`crate::skin::SkinRing::plane_near`]; the host leaves a spoon's pixels out of the ring, so
+//! that bin is the skin's however far in front of it the spoon is).
 //! The mouth's own voxels lie up to 9.5 mm (median over scenes), 11-12 mm (95th percentile)
 //! and 20 mm (the largest) in front of the skin's plane on 600 clean development scenes, and
 //! a fitted centre less: an estimate centred more than [`CENTRE_FRONT_MM`] in front of it is
@@ -23,7 +25,7 @@
 use super::components::drop_occluders;
 use crate::error::Error;
 use crate::estimate::{Estimate, PointCounts};
-use crate::skin::{SkinRing, GATE_MM};
+use crate::skin::SkinRing;
 use crate::state::StatePolicy;
 use crate::voxel::Voxel;
 
@@ -33,9 +35,11 @@ use crate::voxel::Voxel;
 /// 2.47 / 1.82 but held-out half-open behind a spoon 1.97 -> 2.29 (estimates on the lips,
 /// made again), **20 mm** 2.83 / 2.52 / 1.82 with held-out unchanged, 25 mm 3.64 / 2.52 / 1.82.
 /// No clean or poor-segmentation scene of the development, held-out or three fresh sets moves.
-/// (The scan took the skin's plane round the ring's most populated bins and sorted the whole
-/// cloud again; the kept plane behind the centre, 0.1 KiB less flash, gives the same at 20 mm
-/// but leaves fresh-12's `half_open_spoon_0029` as it was, 60° off and flagged low.)
+/// (The scan took the skin's plane round the ring's most populated bins. The twelfth session
+/// kept a plane from the bins behind the estimate's centre instead, for 0.1 KiB of flash it
+/// lacked; that plane missed the skin of fresh-12's `half_open_spoon_0029`, a spoon 51 mm in
+/// front of the mouth, which stayed 60° off. Back to the densest bins in the thirteenth
+/// session: that scene 1.3° off, no other of 2,736 scenes of eight sets moved.)
 pub const CENTRE_FRONT_MM: f32 = 20.0;
 /// ... and then the voxels more than this in front of it are set aside, mm (20 mm: the same
 /// on the development scenes, fresh-12's half-open mouths behind a spoon 2.20 -> 2.30).
@@ -61,10 +65,11 @@ pub(crate) fn estimate(
     // that the firmware has one call of the estimate here (two cost the flash it lacks).
     let estimate = loop {
         let e = super::estimate(&cells[..kept], policy, counts, removed, None);
-        // The skin behind the centre: the ring's bins from its depth to 50 mm behind it.
+        // The skin: the ring's bins round its most populated one.
         let skin = match &e {
             Ok(first) if first_pass => ring
-                .plane_near(first.pose.centre_mm[2] + GATE_MM)
+                .densest_depth_mm()
+                .and_then(|z_mm| ring.plane_near(z_mm))
                 .map(|s| s.plane)
                 .filter(|s| s.signed_distance_mm(first.pose.centre_mm) > CENTRE_FRONT_MM),
             _ => None,
