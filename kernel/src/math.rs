@@ -90,8 +90,9 @@ const COS_COEFFS: [f32; 3] = [0.041_666_646, -0.001_388_731_6, 2.443_324_4e-5];
 
 /// `(sin x, cos x)` of `x` radians, in `f32` arithmetic only: at most 8.8e-8 from the true
 /// values over `|x| <= 4096` (about 1.5 ulp near 1; measured against `f64`, the tests assert
-/// 1.2e-7), and always in `[-1, 1]`. NaN for an infinite or NaN angle. One reduction serves
-/// both (the callers need both).
+/// 1.2e-7), and always in `[-1, 1]`. Beyond 4,096 rad (no angle the kernel computes comes
+/// near) the error grows by 1.75e-7 per turn in `x` (the `f32` `2π`'s own error). NaN for an
+/// infinite or NaN angle. One reduction serves both (the callers need both).
 pub fn sin_cos(x: f32) -> (f32, f32) {
     if !x.is_finite() {
         return (f32::NAN, f32::NAN);

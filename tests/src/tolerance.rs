@@ -321,3 +321,20 @@ pub const CONSENSUS_PATCH_MM: f64 = 7.0;
 /// ... and its normal is within this of the patch's, rad (15°: the same tilt, with the
 /// truncated quadratic's weak preference among near planes; the refits fix the rest).
 pub const CONSENSUS_NORMAL_RAD: f64 = 0.2618;
+
+/// `mouthpose_kernel::math::sin_cos` against `f64` `sin` / `cos` for angles up to 4,096 rad,
+/// absolute: the three-part `π/2` reduces exactly there (the quadrant count has at most 12
+/// bits) up to the last part's rounding, and the two polynomials err by less than 4e-9 in exact
+/// arithmetic; what is left is `f32` rounding of the Horner steps and the final sum, about
+/// 1.5 ulp of 1 (8.8e-8 measured over a dense sweep). 1.2e-7: 2 ulp of values near 1.
+pub const SIN_COS_ABS: f64 = 1.2e-7;
+
+/// ... beyond 4,096 rad the angle is first taken modulo the `f32` nearest `2π`, which is
+/// 1.75e-7 rad off: this much more per whole turn in the angle (rad; 1.1e-4 just beyond
+/// 4,096 rad, no angle the kernel computes comes near).
+pub const SIN_COS_PER_TURN: f64 = 1.8e-7;
+
+/// `mouthpose_kernel::math::hypot` against `f64`, relative: one rounding of the sum of squares
+/// and one of the square root (each half an ulp, 6e-8 relative), the power-of-two scaling is
+/// exact; 1.2e-7, 2 ulp. (A subnormal result has only the subnormals' absolute precision.)
+pub const HYPOT_REL: f64 = 1.2e-7;
