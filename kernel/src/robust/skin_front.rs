@@ -39,7 +39,7 @@ use crate::voxel::Voxel;
 /// kept a plane from the bins behind the estimate's centre instead, for 0.1 KiB of flash it
 /// lacked; that plane missed the skin of fresh-12's `half_open_spoon_0029`, a spoon 51 mm in
 /// front of the mouth, which stayed 60° off. Back to the densest bins in the thirteenth
-/// session: that scene 1.3° off, no other of 2,736 scenes of eight sets moved.)
+/// session: that scene 1.3° off, no other of 2,160 scenes of 13 sets moved.)
 pub const CENTRE_FRONT_MM: f32 = 20.0;
 /// ... and then the voxels more than this in front of it are set aside, mm (20 mm: the same
 /// on the development scenes, fresh-12's half-open mouths behind a spoon 2.20 -> 2.30).
