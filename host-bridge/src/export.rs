@@ -1,6 +1,7 @@
 //! `--export-ply`: the cloud and the fitted geometry as one coloured PLY for CloudCompare or
-//! MeshLab: the input cloud red, the traced contour magenta, the fitted ellipse/circle (or the
-//! quadric patch) blue, the posture arrow (20 mm from the centre along the normal) green.
+//! MeshLab: the input cloud red, the skin ring around the mask that the robust mode checks the
+//! lips against cyan (depth frames), the traced contour magenta, the fitted ellipse/circle (or
+//! the quadric patch) blue, the posture arrow (20 mm from the centre along the normal) green.
 
 use std::path::Path;
 
@@ -13,6 +14,8 @@ const RED: [u8; 3] = [220, 40, 40];
 const BLUE: [u8; 3] = [40, 80, 230];
 const GREEN: [u8; 3] = [30, 190, 60];
 const MAGENTA: [u8; 3] = [200, 40, 200];
+/// The skin ring's colour.
+pub const CYAN: [u8; 3] = [40, 200, 220];
 /// Length of the drawn posture arrow, mm.
 pub const ARROW_MM: f32 = 20.0;
 
@@ -51,20 +54,22 @@ pub fn geometry(e: &Estimate, contour: &[[f32; 3]]) -> (Vec<[f32; 3]>, Vec<[u8; 
     (pts, col)
 }
 
-/// Writes the cloud and the fitted geometry to `path` (binary PLY).
+/// Writes the cloud, the skin ring (`skin`, empty for none) and the fitted geometry to `path`
+/// (binary PLY).
 pub fn write(
     path: &Path,
     cloud: &[[f32; 3]],
+    skin: &[[f32; 3]],
     e: &Estimate,
     contour: &[[f32; 3]],
 ) -> io::Result<()> {
     let (g, gc) = geometry(e, contour);
-    let mut pts: Vec<[f32; 3]> = cloud
-        .iter()
-        .copied()
-        .filter(|p| p.iter().all(|v| v.is_finite()))
-        .collect();
+    let finite = |p: &&[f32; 3]| p.iter().all(|v| v.is_finite());
+    let mut pts: Vec<[f32; 3]> = cloud.iter().filter(finite).copied().collect();
     let mut col = vec![RED; pts.len()];
+    let n_cloud = pts.len();
+    pts.extend(skin.iter().filter(finite));
+    col.resize(n_cloud + (pts.len() - n_cloud), CYAN);
     pts.extend(g);
     col.extend(gc);
     io::write_ply_colored(path, &pts, &col, PlyFormat::BinaryLittleEndian)

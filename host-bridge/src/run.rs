@@ -119,6 +119,35 @@ pub fn feed_skin(
     Ok(())
 }
 
+/// The skin ring `spec` of a depth input as the kernel receives it with
+/// [`feed_skin`]: every ring pixel deprojected (camera frame, mm, Eq. 1). None for a cloud,
+/// without a ring, or in the paper mode (which takes none).
+pub fn skin_points_of(input: &Input, config: &Config, spec: Option<RingSpec>) -> Vec<[f32; 3]> {
+    let (
+        Some(spec),
+        Input::Depth {
+            depth,
+            mask,
+            intrinsics,
+        },
+    ) = (spec, input)
+    else {
+        return Vec::new();
+    };
+    if config.mode == Mode::Paper {
+        return Vec::new();
+    }
+    let w = depth.width as usize;
+    ring_runs(depth, mask, intrinsics, spec)
+        .into_iter()
+        .flat_map(|(v, u0, u1)| (u0..u1).map(move |u| (v, u)))
+        .map(|(v, u)| {
+            let z_mm = f32::from(depth.data[v * w + u]) * intrinsics.depth_unit_mm;
+            intrinsics.deproject(u as f32, v as f32, z_mm)
+        })
+        .collect()
+}
+
 /// Calls `run(row, u_start, u_end)` for every run of consecutive nonzero mask bytes of a
 /// `width`-pixel-wide mask, row by row (a `width` of 0 has none). Zero bytes are skipped 16 at
 /// a time, so a mostly empty frame costs about one comparison per 16 pixels.

@@ -22,8 +22,9 @@ pub struct FitArgs {
     /// One JSON object per input (NDJSON) instead of the summary.
     #[arg(long)]
     pub json: bool,
-    /// Write the cloud (red), traced contour and fitted model (blue) and posture arrow (green)
-    /// as a coloured PLY; with several inputs, `-N` is added before the extension.
+    /// Write the cloud (red), the skin ring around the mask (cyan; depth frames, robust mode),
+    /// the traced contour (magenta), the fitted model (blue) and the posture arrow (green) as a
+    /// coloured PLY; with several inputs, `-N` is added before the extension.
     #[arg(long, value_name = "OUT.ply")]
     pub export_ply: Option<std::path::PathBuf>,
     /// Draw each input as a PNG: the cloud (red), the fitted quadric, ellipse or circle (blue),
@@ -143,7 +144,13 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     } else {
                         path.clone()
                     };
-                    crate::export::write(&path, &run::points_of(&input, &config), &e, &contour)?;
+                    crate::export::write(
+                        &path,
+                        &run::points_of(&input, &config),
+                        &run::skin_points_of(&input, &config, args.kernel.skin()),
+                        &e,
+                        &contour,
+                    )?;
                 }
                 let truth = truth.as_ref().map(|t| truth::errors(&e, t));
                 if args.json {
