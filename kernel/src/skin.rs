@@ -184,17 +184,17 @@ impl SkinRing {
         self.bins[k as usize].add(d);
     }
 
-    /// The middle of the bin holding the most ring points, mm (camera z); `None` before the
-    /// first ring point.
+    /// The middle of the bin holding the most ring points (the nearest of equals), mm (camera
+    /// z); `None` while no bin holds any.
     pub fn densest_depth_mm(&self) -> Option<f32> {
         let origin = self.origin_mm?;
-        let mut best = (0u32, 0usize);
+        let mut best: Option<(u32, usize)> = None;
         for (k, bin) in self.bins.iter().enumerate() {
-            if bin.count > best.0 {
-                best = (bin.count, k);
+            if bin.count > best.map_or(0, |b| b.0) {
+                best = Some((bin.count, k));
             }
         }
-        Some(origin[2] - 0.5 * SPAN_MM + (best.1 as f32 + 0.5) * BIN_MM)
+        best.map(|(_, k)| origin[2] - 0.5 * SPAN_MM + (k as f32 + 0.5) * BIN_MM)
     }
 
     /// Ring points offered this frame.
@@ -307,6 +307,7 @@ mod tests {
         let mut ring = SkinRing::new();
         assert_eq!(ring.densest_depth_mm(), None);
         ring.set_origin([0.0, 0.0, 285.0]);
+        assert_eq!(ring.densest_depth_mm(), None, "bins placed, but empty");
         annulus([5.0, 0.0, 305.0], n).for_each(|p| ring.push(p));
         annulus([5.0, 0.0, 265.0], [0.0, 0.0, -1.0])
             .step_by(4)
