@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mouthpose::figure::fit::{
-    ARROW_GREEN, CONTOUR_MAGENTA, HEADER_PX, MODEL_BLUE, OBLIQUE_PX, SIZE_PX,
+    ARROW_GREEN, CONTOUR_MAGENTA, HEADER_PX, MODEL_BLUE, OBLIQUE_PX, SIZE_PX, SKIN_CYAN,
 };
 use mouthpose::figure::{self, FitFigure, Outcome, Series, TruthOverlay};
 use mouthpose::input::Input;
@@ -176,11 +176,14 @@ fn fit_figures_show_cloud_model_contour_and_arrow_in_every_panel_for_each_state(
         );
         let e = result.unwrap_or_else(|err| panic!("{state:?}: {err}"));
         let cloud = run::points_of(&input, &config);
+        let skin = run::skin_points_of(&input, &config, Some(DEFAULT_RING));
+        assert!(skin.len() > 500, "{state:?}: {} ring points", skin.len());
         let path = dir.join(format!("{}.png", kernel_state.as_str()));
         let truth = TruthOverlay::of(&s.truth);
         let fig = FitFigure {
             name: kernel_state.as_str(),
             cloud_mm: &cloud,
+            skin_mm: &skin,
             contour_mm: &contour,
             outcome: Outcome::Estimated(&e),
             truth: Some(&truth),
@@ -197,6 +200,13 @@ fn fit_figures_show_cloud_model_contour_and_arrow_in_every_panel_for_each_state(
             assert!(red.len() > 1000, "{what}: {} red pixels", red.len());
             assert!(blue.len() > 150, "{what}: {} blue pixels", blue.len());
             assert!(green.len() > 40, "{what}: {} green pixels", green.len());
+            // The skin ring is drawn round the cloud: its box holds the cloud's middle.
+            let cyan = img.find(region, near(SKIN_CYAN, 12));
+            assert!(cyan.len() > 100, "{what}: {} ring pixels", cyan.len());
+            assert!(
+                inside(centroid(&red), bbox(&cyan)),
+                "{what}: the ring is not round the cloud"
+            );
             // The model lies on the cloud, and the arrow starts on it.
             let cloud_box = bbox(&red);
             assert!(
@@ -237,6 +247,7 @@ fn a_failed_fit_still_gets_a_figure_with_its_cloud_and_the_error() {
     let fig = FitFigure {
         name: "line.ply",
         cloud_mm: &line,
+        skin_mm: &[],
         contour_mm: &[],
         outcome: Outcome::Failed {
             kind: err.kind(),
@@ -257,6 +268,10 @@ fn a_failed_fit_still_gets_a_figure_with_its_cloud_and_the_error() {
             img.find(region, near(ARROW_GREEN, 12)).is_empty(),
             "{panel}: an arrow"
         );
+        assert!(
+            img.find(region, near(SKIN_CYAN, 12)).is_empty(),
+            "{panel}: a skin ring"
+        );
     }
     let title = img.find(HEADER, near(plotters::style::RGBColor(190, 0, 0), 20));
     assert!(
@@ -270,6 +285,7 @@ fn a_failed_fit_still_gets_a_figure_with_its_cloud_and_the_error() {
     let fig = FitFigure {
         name: "missing.ply",
         cloud_mm: &[],
+        skin_mm: &[],
         contour_mm: &[],
         outcome: Outcome::Failed {
             kind: "input",

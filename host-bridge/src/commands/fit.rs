@@ -27,7 +27,8 @@ pub struct FitArgs {
     /// coloured PLY; with several inputs, `-N` is added before the extension.
     #[arg(long, value_name = "OUT.ply")]
     pub export_ply: Option<std::path::PathBuf>,
-    /// Draw each input as a PNG: the cloud (red), the fitted quadric, ellipse or circle (blue),
+    /// Draw each input as a PNG: the cloud (red), the skin ring (cyan; depth frames, robust
+    /// mode), the fitted quadric, ellipse or circle (blue),
     /// the traced contour (magenta), the posture arrow (green) and, for a scene with a
     /// truth.json, the true normal and contour (grey), in a 3-D, a front and a side view; a
     /// failed input gets its cloud and the error. PATH ending in `/` (or an existing
@@ -98,7 +99,15 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                         kind: "input",
                         message: &msg,
                     };
-                    figure(paths.path_for(index, &name), &name, &[], &[], fail, None)?;
+                    figure(
+                        paths.path_for(index, &name),
+                        &name,
+                        &[],
+                        &[],
+                        &[],
+                        fail,
+                        None,
+                    )?;
                 }
                 if args.json {
                     writeln!(out, "{}", report::error_json(&name, "input", &msg))?;
@@ -132,8 +141,9 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                 },
             };
             let cloud = run::points_of(&input, &config);
+            let skin = run::skin_points_of(&input, &config, args.kernel.skin());
             let path = paths.path_for(index, &name);
-            figure(path, &name, &cloud, &contour, fig, truth.as_ref())?;
+            figure(path, &name, &cloud, &skin, &contour, fig, truth.as_ref())?;
         }
         match result {
             Ok(e) => {
@@ -185,6 +195,7 @@ fn figure(
     path: std::path::PathBuf,
     name: &str,
     cloud_mm: &[[f32; 3]],
+    skin_mm: &[[f32; 3]],
     contour_mm: &[[f32; 3]],
     outcome: crate::figure::Outcome<'_>,
     truth: Option<&Truth>,
@@ -193,6 +204,7 @@ fn figure(
     let fig = crate::figure::FitFigure {
         name,
         cloud_mm,
+        skin_mm,
         contour_mm,
         outcome,
         truth: truth.as_ref(),

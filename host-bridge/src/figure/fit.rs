@@ -1,5 +1,6 @@
 //! `mouthpose fit --figure`: one PNG per input, as the paper's Figures 8-10 show a fit: the
-//! cloud (red, darker = farther), the fitted model (blue: the quadric surface as a wireframe
+//! cloud (red, darker = farther), the skin ring around the mask that the robust mode checks the
+//! lips against (cyan, depth frames), the fitted model (blue: the quadric surface as a wireframe
 //! over the lips for a closed mouth, the spatial ellipse for a half-open one, the circle for an
 //! open one), the traced contour (magenta) and the posture arrow (green, [`ARROW_MM`] from the
 //! centre along the outward normal), with the true normal and contour (dark grey) when the
@@ -48,6 +49,8 @@ pub const CLOUD_FAR: RGBColor = RGBColor(130, 20, 20);
 pub const MODEL_BLUE: RGBColor = RGBColor(40, 80, 230);
 /// The traced contour.
 pub const CONTOUR_MAGENTA: RGBColor = RGBColor(210, 40, 210);
+/// The skin ring.
+pub const SKIN_CYAN: RGBColor = RGBColor(60, 190, 215);
 /// The posture arrow.
 pub const ARROW_GREEN: RGBColor = RGBColor(20, 185, 50);
 /// The true normal.
@@ -101,6 +104,8 @@ pub struct FitFigure<'a> {
     pub cloud_mm: &'a [[f32; 3]],
     /// The traced contour, camera frame, mm (empty if none).
     pub contour_mm: &'a [[f32; 3]],
+    /// The skin ring the kernel was fed, camera frame, mm (empty if none).
+    pub skin_mm: &'a [[f32; 3]],
     /// The estimate or the failure.
     pub outcome: Outcome<'a>,
     /// Ground truth, if known.
@@ -111,6 +116,9 @@ pub struct FitFigure<'a> {
 struct Scene {
     cloud: Vec<V3>,
     cloud_total: usize,
+    /// The skin ring (every `n / MAX_DRAWN_POINTS`-th point) and how many points it has.
+    skin: Vec<V3>,
+    skin_total: usize,
     contour: Vec<V3>,
     /// Polylines of the model.
     model: Vec<Vec<V3>>,
@@ -232,6 +240,15 @@ impl Scene {
         let cloud_total = finite.len();
         let stride = cloud_total.div_ceil(MAX_DRAWN_POINTS).max(1);
         let cloud: Vec<V3> = finite.iter().step_by(stride).copied().collect();
+        let skin_finite: Vec<V3> = fig
+            .skin_mm
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .map(|p| v3(*p))
+            .collect();
+        let skin_total = skin_finite.len();
+        let skin_stride = skin_total.div_ceil(MAX_DRAWN_POINTS).max(1);
+        let skin = skin_finite.iter().step_by(skin_stride).copied().collect();
         let contour = fig
             .contour_mm
             .iter()
@@ -270,6 +287,8 @@ impl Scene {
         Scene {
             cloud,
             cloud_total,
+            skin,
+            skin_total,
             contour,
             model,
             model_is_conic,
@@ -398,9 +417,15 @@ struct Panel<'s> {
     axes: Option<(&'s str, &'s str)>,
 }
 
-/// Screen extent of a panel: the bulk of the cloud and all of the fitted geometry.
+/// Screen extent of a panel: the bulk of the cloud and the skin ring, and all of the fitted
+/// geometry.
 fn extent_of(scene: &Scene, view: &View) -> Option<Extent> {
-    let cloud: Vec<(f64, f64)> = scene.cloud.iter().map(|p| view.project(*p)).collect();
+    let cloud: Vec<(f64, f64)> = scene
+        .cloud
+        .iter()
+        .chain(&scene.skin)
+        .map(|p| view.project(*p))
+        .collect();
     let geometry = Extent::of(
         scene
             .model
@@ -485,6 +510,16 @@ fn draw_panel(area: &Area<'_>, p: &Panel<'_>) -> anyhow::Result<()> {
     let v = &p.view;
     let s = p.scene;
 
+    // The skin ring under the cloud: small dots, one colour.
+    chart
+        .draw_series(
+            s.skin
+                .iter()
+                .map(|q| v.project(*q))
+                .filter(|xy| ext.contains(*xy))
+                .map(|xy| Circle::new(xy, 1, SKIN_CYAN.filled())),
+        )
+        .map_err(plot_err)?;
     // Cloud: far to near, darker when farther.
     let mut pts: Vec<(f64, (f64, f64))> = s
         .cloud
@@ -790,6 +825,12 @@ fn draw_legend(area: &Area<'_>, fig: &FitFigure<'_>, scene: &Scene, y: i32) -> a
                 "cloud, {} points{shown} (darker = farther)",
                 scene.cloud_total
             ),
+        )?;
+    }
+    if scene.skin_total > 0 {
+        item(
+            &dot(SKIN_CYAN),
+            format!("skin ring, {} points", scene.skin_total),
         )?;
     }
     if !scene.contour.is_empty() {
