@@ -4,11 +4,11 @@
 //!
 //! The ring is the set of unmasked pixels whose Euclidean distance (in pixels) to the nearest
 //! masked pixel lies in `(inner, outer]`, the two radii converted from millimetres at the
-//! face's depth in the mask ([`face_depth_mm`], `r_px = r_mm * fx / z`). Exact distances, computed in the mask's
-//! bounding box grown by the outer radius only, in O(pixels of the box) and row-major passes
-//! only: per pixel the distance along its column to the nearest masked pixel (a sweep down and
-//! one up), then per output row the lower envelope of the columns' parabolas (Felzenszwalb and
-//! Huttenlocher's distance transform).
+//! face's depth in the mask ([`face_depth_mm`], `r_px = r_mm * fx / z`). Exact distances,
+//! computed in the mask's bounding box grown by the outer radius only, in O(pixels of the
+//! box) and row-major passes only: per pixel the distance along its column to the nearest
+//! masked pixel (a sweep down and one up), then per output row the lower envelope of the
+//! columns' parabolas (Felzenszwalb and Huttenlocher's distance transform).
 //!
 //! A mask that leaks (a strip of face from the mouth out to the background, a segmenter's
 //! common failure) would give a ring along both sides of the strip, over the chin or the cheek,
@@ -137,8 +137,8 @@ const CONSENSUS_MIN_CROSS_MM2: f32 = 20.0;
 const CONSENSUS_MIN_FACING_COS: f32 = 0.342;
 
 /// A mask leaks when more than this fraction of its measured pixels lie [`LEAK_BEHIND_MM`] or
-/// more behind the face's depth ([`face_depth_mm`]). Of the 149 leaking masks of the tenth session's
-/// sets 142 have 5-50 % there (the other 7 reach no background that far); of 661 clean,
+/// more behind the face's depth ([`face_depth_mm`]). Of the 149 leaking masks of the tenth
+/// session's sets 142 have 5-50 % there (the other 7 reach no background that far); of 661 clean,
 /// eroded, dilated and spoon masks the most is 3.5 % (a dilated mask at the face's edge).
 pub const LEAK_MIN_FRACTION: f32 = 0.05;
 /// How far behind the face's depth a masked pixel is background, mm (an
@@ -757,12 +757,12 @@ mod tests {
 
     /// A mouth (an ellipse 80 x 28 px at (80, 100), 200 mm away: 2 px per mm) whose mask leaks
     /// along a 10 px strip to the right, onto a wall 1 m away from u = 200 on, ending in a blob
-    /// 12 px across.
+    /// of radius 12 px.
     fn leaking_frame(wall_from_u: u32) -> (Intrinsics, DepthImage, MaskImage) {
         leaking_frame_with_blob(wall_from_u, 12.0)
     }
 
-    /// [`leaking_frame`] with a blob `blob_radius_px` across.
+    /// [`leaking_frame`] with a blob of radius `blob_radius_px`.
     fn leaking_frame_with_blob(
         wall_from_u: u32,
         blob_radius_px: f32,

@@ -43,7 +43,8 @@ proptest! {
             prop_assert!(got.is_infinite(), "{} {}: {}", x, y, got);
         } else {
             let ulp = (HYPOT_REL * exact).max(f64::from(f32::from_bits(1)));
-            prop_assert!((f64::from(got) - exact).abs() <= ulp, "{} {}: {} vs {}", x, y, got, exact);
+            let err = (f64::from(got) - exact).abs();
+            prop_assert!(err <= ulp, "{} {}: {} vs {}", x, y, got, exact);
         }
     }
 }
