@@ -806,8 +806,9 @@ fn a_mask_mostly_on_the_background_still_gets_the_skin_near_the_mouth() {
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
 /// corner axis by the state's tilt (flagged `skin_facing`), or the lips' and that turned
-/// normal blended with the state's weight (`robust::skin_check`'s priors: closed 3° and 0.8,
-/// half-open 2.5° and 0.7, open 2° and 0.5), or,
+/// normal blended with the state's weight (`robust::skin_check`'s priors: closed 3° and 0.9,
+/// half-open 2.5° and 0.85, open 2° and 0.5; behind an occluder closed 0.8, half-open 0.7),
+/// or,
 /// without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
 /// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
 #[test]
@@ -842,10 +843,13 @@ fn the_skin_ring_changes_only_the_facing() {
                         continue;
                     };
                     let plane = towards_camera(skin.plane.normal, c);
-                    let (tilt_deg, weight) = match lips.state {
-                        MouthState::Closed => (3.0, 0.8),
-                        MouthState::HalfOpen => (2.5, 0.7),
-                        MouthState::Open => (2.0, 0.5),
+                    let occluded = lips.quality.flags.has(QualityFlags::OCCLUDER);
+                    let (tilt_deg, weight) = match (lips.state, occluded) {
+                        (MouthState::Closed, false) => (3.0, 0.9),
+                        (MouthState::Closed, true) => (3.0, 0.8),
+                        (MouthState::HalfOpen, false) => (2.5, 0.85),
+                        (MouthState::HalfOpen, true) => (2.5, 0.7),
+                        (MouthState::Open, _) => (2.0, 0.5),
                     };
                     let n = rotated_up(plane, lips.pose.x_axis, tilt_deg);
                     let disagree = deg(lips.pose.normal, n) > 10.0;

@@ -52,7 +52,7 @@ def run(scene):
     pert = t['perturbations']
     cond = 'clean' if not pert else ('spoon' if 'spoon' in pert else 'poor')
     return dict(scene=scene, state=t['state'], cond=cond, ok=j.get('ok'), truth=t['normal'],
-                ypr=t['head_ypr_deg'], cues=cues)
+                ypr=t['head_ypr_deg'], cues=cues, flags=j.get('quality', {}).get('flags', []))
 
 
 def head(ypr):

@@ -7,7 +7,8 @@
 //! does, flagged [`QualityFlags::SKIN_FACING`] and low quality.
 //!
 //! Below that disagreement the posture is the two blended ([`SkinPrior::weight`] of the skin's
-//! normal, the rest the lips'). Their errors are of unrelated kinds: the lips' contour and
+//! normal, the rest the lips'; [`SkinPrior::weight_occluded`] where an occluder was found,
+//! which hides part of the ring as well as of the lips). Their errors are of unrelated kinds: the lips' contour and
 //! border follow what the view shows of them (a lip seen from above or below, or from the side,
 //! hides its edge behind its crest); the skin plane is unbiased across the mouth and scatters
 //! least up and down, but faces **below** the mouth's normal, because the face curves back
@@ -69,6 +70,10 @@ struct SkinPrior {
     tilt_sin: f32,
     /// Weight of the (turned) skin normal in the blend; the lips' normal gets the rest.
     weight: f32,
+    /// ... and where the estimate is flagged [`QualityFlags::OCCLUDER`] (a spoon in front:
+    /// it lies over part of the ring too, and what the host's trim leaves of the ring is
+    /// one-sided).
+    weight_occluded: f32,
 }
 
 /// The skin prior of each state, chosen together on the 1,440 development scenes of
@@ -85,25 +90,39 @@ struct SkinPrior {
 /// 1.18 / 1.98), half-open 1.12 / 1.60 (2.0°: 1.16 / 1.62; weight 0.8: 1.08 / 1.55, but behind
 /// a spoon 3.32 against 3.24), open 1.07 / 1.69 (1.5°: 1.05 / 1.68, behind a spoon 2.00
 /// against 1.79; 2.5°: 1.12 / 1.73).
+///
+/// The weights without an occluder (thirteenth session): with the ring trimmed from its
+/// consensus plane, a larger skin weight helps every estimate without an occluder and hurts
+/// those behind a spoon, so the two now differ. Scanned on the traced cues of the 1,350
+/// development scenes (`scripts/diag/candidates.py`; the blend recomputed from them matches
+/// the pipeline's on every scene), mean degrees clean / poor segmentation / spoon, the
+/// occluded weight kept: closed 0.8 1.198 / 1.937 / 2.825, **0.9** 1.153 / 1.920 / 2.825, 0.95
+/// 1.158 / 1.940; half-open 0.7 1.127 / 1.580 / 2.509, 0.8 1.081 / 1.556, **0.85** 1.071 /
+/// 1.554 / 2.509, 0.9 1.065 / 1.523 but 2.713 behind a spoon with one weight for all; open 0.5
+/// 1.061 / 1.694 / 1.816 kept (0.55: 1.065 / 1.684; occluded 0.45: spoon 1.800, held-out and
+/// fresh sets 1.756 -> 1.778).
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
         MouthState::Closed => SkinPrior {
             tilt_cos: 0.998_629_5,
             tilt_sin: 0.052_335_96,
-            weight: 0.8,
+            weight: 0.9,
+            weight_occluded: 0.8,
         },
         // 2.5°.
         MouthState::HalfOpen => SkinPrior {
             tilt_cos: 0.999_048_2,
             tilt_sin: 0.043_619_39,
-            weight: 0.7,
+            weight: 0.85,
+            weight_occluded: 0.7,
         },
         // 2.0°.
         MouthState::Open => SkinPrior {
             tilt_cos: 0.999_390_8,
             tilt_sin: 0.034_899_5,
             weight: 0.5,
+            weight_occluded: 0.5,
         },
     }
 }
@@ -149,7 +168,12 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
         // They agree: the blend.
-        let blend = add(scale(e.pose.normal, 1.0 - p.weight), scale(n, p.weight));
+        let w = if e.quality.flags.0 & QualityFlags::OCCLUDER != 0 {
+            p.weight_occluded
+        } else {
+            p.weight
+        };
+        let blend = add(scale(e.pose.normal, 1.0 - w), scale(n, w));
         if let Some(pose) = normalize(blend).and_then(|b| Pose::new(c, b, e.pose.x_axis)) {
             e.pose = pose;
         }
@@ -191,6 +215,11 @@ mod tests {
             assert!((p.tilt_cos - libm::cosf(rad)).abs() < 1e-6, "{state:?}");
             assert!((p.tilt_sin - libm::sinf(rad)).abs() < 1e-6, "{state:?}");
             assert!(p.weight > 0.0 && p.weight < 1.0, "{state:?}");
+            // Behind an occluder the skin is trusted no more than in a clear view.
+            assert!(
+                p.weight_occluded > 0.0 && p.weight_occluded <= p.weight,
+                "{state:?}"
+            );
         }
     }
 
