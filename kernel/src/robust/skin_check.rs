@@ -8,9 +8,9 @@
 //!
 //! Below that disagreement the posture is the two blended ([`SkinPrior::weight`] of the skin's
 //! normal, the rest the lips'; [`SkinPrior::weight_occluded`] where an occluder was found,
-//! which hides part of the ring as well as of the lips). Their errors are of unrelated kinds: the lips' contour and
-//! border follow what the view shows of them (a lip seen from above or below, or from the side,
-//! hides its edge behind its crest); the skin plane is unbiased across the mouth and scatters
+//! which hides part of the ring as well as of the lips). Their errors are of unrelated kinds:
+//! the lips' contour and border follow what the view shows of them (a lip seen from above or
+//! below, or from the side, hides its edge behind its crest); the skin plane is unbiased across the mouth and scatters
 //! least up and down, but faces **below** the mouth's normal, because the face curves back
 //! faster below the mouth than above it (the mentolabial sulcus, the chin). The ring is only
 //! 7.5 mm wide, too narrow to tell that one-sided curvature from a tilt (a curved ring model did
@@ -92,8 +92,8 @@ struct SkinPrior {
 /// against 1.79; 2.5°: 1.12 / 1.73).
 ///
 /// The weights without an occluder (thirteenth session): with the ring trimmed from its
-/// consensus plane, a larger skin weight helps every estimate without an occluder and hurts
-/// those behind a spoon, so the two now differ. Scanned on the traced cues of the 1,350
+/// consensus plane, a larger skin weight helps the estimates without an occluder on average
+/// and hurts those behind a spoon, so the two now differ. Scanned on the traced cues of the 1,350
 /// development scenes (`scripts/diag/candidates.py`; the blend recomputed from them matches
 /// the pipeline's on every scene), mean degrees clean / poor segmentation / spoon, the
 /// occluded weight kept: closed 0.8 1.198 / 1.937 / 2.825, **0.9** 1.153 / 1.920 / 2.825, 0.95
