@@ -10,12 +10,12 @@
 //! normal, the rest the lips'; [`SkinPrior::weight_occluded`] where an occluder was found,
 //! which hides part of the ring as well as of the lips). Their errors are of unrelated kinds:
 //! the lips' contour and border follow what the view shows of them (a lip seen from above or
-//! below, or from the side, hides its edge behind its crest); the skin plane is unbiased across the mouth and scatters
-//! least up and down, but faces **below** the mouth's normal, because the face curves back
-//! faster below the mouth than above it (the mentolabial sulcus, the chin). The ring is only
-//! 7.5 mm wide, too narrow to tell that one-sided curvature from a tilt (a curved ring model did
-//! not, ninth session), so the skin normal is first turned up about the mouth's corner axis by
-//! the tilt of [`SkinPrior`]: a **face-model prior**, the skin plane's mean downward lean on the
+//! below, or from the side, hides its edge behind its crest); the skin plane is unbiased
+//! across the mouth and scatters least up and down, but faces **below** the mouth's normal,
+//! because the face curves back faster below the mouth than above it (the mentolabial sulcus,
+//! the chin). The ring is only 7.5 mm wide, too narrow to tell that one-sided curvature from a
+//! tilt (a curved ring model did not, ninth session), so the skin normal is first turned up
+//! about the mouth's corner axis by the tilt of [`SkinPrior`]: a **face-model prior**, the skin plane's mean downward lean on the
 //! generator's faces (`mouthpose synth`: vertical skin curvature radius 100-150 mm above the
 //! mouth and 70-110 mm below, a sulcus 1.5-3.5 mm deep). On recorded faces this lean should be
 //! re-measured (`scripts/diag/candidates.py` prints each cue's lean, `docs/DEVELOPING.md`).
