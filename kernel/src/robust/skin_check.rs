@@ -15,10 +15,11 @@
 //! because the face curves back faster below the mouth than above it (the mentolabial sulcus,
 //! the chin). The ring is only 7.5 mm wide, too narrow to tell that one-sided curvature from a
 //! tilt (a curved ring model did not, ninth session), so the skin normal is first turned up
-//! about the mouth's corner axis by the tilt of [`SkinPrior`]: a **face-model prior**, the skin plane's mean downward lean on the
-//! generator's faces (`mouthpose synth`: vertical skin curvature radius 100-150 mm above the
-//! mouth and 70-110 mm below, a sulcus 1.5-3.5 mm deep). On recorded faces this lean should be
-//! re-measured (`scripts/diag/candidates.py` prints each cue's lean, `docs/DEVELOPING.md`).
+//! about the mouth's corner axis by the tilt of [`SkinPrior`]: a **face-model prior**, the
+//! skin plane's mean downward lean on the generator's faces (`mouthpose synth`: vertical skin
+//! curvature radius 100-150 mm above the mouth and 70-110 mm below, a sulcus 1.5-3.5 mm deep).
+//! On recorded faces this lean should be re-measured (`scripts/diag/candidates.py` prints
+//! each cue's lean, `docs/DEVELOPING.md`).
 //!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
