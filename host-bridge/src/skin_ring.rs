@@ -177,11 +177,16 @@ pub fn face_depth_mm(depths: &mut [u16], depth_unit_mm: f32) -> f32 {
     }
     let near_at = ((depths.len() as f32 * FACE_NEAR_FRACTION) as usize).min(depths.len() - 1);
     let near_mm = f32::from(*depths.select_nth_unstable(near_at).1) * depth_unit_mm;
-    let mut face: Vec<u16> = depths
-        .iter()
-        .copied()
-        .filter(|&d| f32::from(d) * depth_unit_mm < near_mm + LEAK_BEHIND_MM)
-        .collect();
+    // The face's depths to the front (an unstable partition in place; the nearest tenth's own
+    // depth is among them, so there is at least one), then their median.
+    let mut n_face = 0;
+    for i in 0..depths.len() {
+        if f32::from(depths[i]) * depth_unit_mm < near_mm + LEAK_BEHIND_MM {
+            depths.swap(n_face, i);
+            n_face += 1;
+        }
+    }
+    let face = &mut depths[..n_face];
     let mid = face.len() / 2;
     f32::from(*face.select_nth_unstable(mid).1) * depth_unit_mm
 }

@@ -127,6 +127,17 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
             Some(&mut contour),
         );
         let truth = spec.scene_dir().and_then(scene_truth);
+        // The cloud and the skin ring as drawn and exported: worked out once, and only when
+        // a figure or an export wants them.
+        let exported = result.is_ok() && args.export_ply.is_some();
+        let (cloud, skin) = if figures.is_some() || exported {
+            (
+                run::points_of(&input, &config),
+                run::skin_points_of(&input, &config, args.kernel.skin()),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
         if let Some(paths) = &mut figures {
             let message = result
                 .as_ref()
@@ -140,8 +151,6 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     message: &message,
                 },
             };
-            let cloud = run::points_of(&input, &config);
-            let skin = run::skin_points_of(&input, &config, args.kernel.skin());
             let path = paths.path_for(index, &name);
             figure(path, &name, &cloud, &skin, &contour, fig, truth.as_ref())?;
         }
@@ -154,13 +163,7 @@ pub fn run(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<Outcome> {
                     } else {
                         path.clone()
                     };
-                    crate::export::write(
-                        &path,
-                        &run::points_of(&input, &config),
-                        &run::skin_points_of(&input, &config, args.kernel.skin()),
-                        &e,
-                        &contour,
-                    )?;
+                    crate::export::write(&path, &cloud, &skin, &e, &contour)?;
                 }
                 let truth = truth.as_ref().map(|t| truth::errors(&e, t));
                 if args.json {

@@ -229,32 +229,30 @@ fn quadric_wireframe(
     out
 }
 
+/// The finite points of `points`, as drawn.
+fn finite(points: &[[f32; 3]]) -> Vec<V3> {
+    points
+        .iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .map(|p| v3(*p))
+        .collect()
+}
+
+/// At most about [`MAX_DRAWN_POINTS`] of `points`, evenly spaced.
+fn thinned(points: &[V3]) -> Vec<V3> {
+    let stride = points.len().div_ceil(MAX_DRAWN_POINTS).max(1);
+    points.iter().step_by(stride).copied().collect()
+}
+
 impl Scene {
     fn new(fig: &FitFigure<'_>) -> Scene {
-        let finite: Vec<V3> = fig
-            .cloud_mm
-            .iter()
-            .filter(|p| p.iter().all(|v| v.is_finite()))
-            .map(|p| v3(*p))
-            .collect();
-        let cloud_total = finite.len();
-        let stride = cloud_total.div_ceil(MAX_DRAWN_POINTS).max(1);
-        let cloud: Vec<V3> = finite.iter().step_by(stride).copied().collect();
-        let skin_finite: Vec<V3> = fig
-            .skin_mm
-            .iter()
-            .filter(|p| p.iter().all(|v| v.is_finite()))
-            .map(|p| v3(*p))
-            .collect();
-        let skin_total = skin_finite.len();
-        let skin_stride = skin_total.div_ceil(MAX_DRAWN_POINTS).max(1);
-        let skin = skin_finite.iter().step_by(skin_stride).copied().collect();
-        let contour = fig
-            .contour_mm
-            .iter()
-            .filter(|p| p.iter().all(|v| v.is_finite()))
-            .map(|p| v3(*p))
-            .collect();
+        let finite_cloud = finite(fig.cloud_mm);
+        let cloud_total = finite_cloud.len();
+        let cloud = thinned(&finite_cloud);
+        let finite_skin = finite(fig.skin_mm);
+        let skin_total = finite_skin.len();
+        let skin = thinned(&finite_skin);
+        let contour = finite(fig.contour_mm);
         let truth = fig.truth.and_then(|t| arrow_of(t.centre_mm, t.normal));
         let truth_contour = fig
             .truth
@@ -272,7 +270,7 @@ impl Scene {
                     Model::Ellipse(c) | Model::Circle(c) => vec![(0..=360)
                         .map(|k| v3(c.point_at((k as f32).to_radians())))
                         .collect()],
-                    Model::Quadric(q) => quadric_wireframe(q, e.pose.centre_mm, &finite),
+                    Model::Quadric(q) => quadric_wireframe(q, e.pose.centre_mm, &finite_cloud),
                 };
                 (model, arrow_of(e.pose.centre_mm, e.pose.normal))
             }
@@ -509,17 +507,22 @@ fn draw_panel(area: &Area<'_>, p: &Panel<'_>) -> anyhow::Result<()> {
     }
     let v = &p.view;
     let s = p.scene;
+    // Points of one colour as dots of `radius_px`, those inside the panel only.
+    let dots = |chart: &mut ChartContext<'_, _, _>, points: &[V3], radius_px, colour: RGBColor| {
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|q| v.project(*q))
+                    .filter(|xy| ext.contains(*xy))
+                    .map(|xy| Circle::new(xy, radius_px, colour.filled())),
+            )
+            .map(|_| ())
+            .map_err(plot_err)
+    };
 
     // The skin ring under the cloud: small dots, one colour.
-    chart
-        .draw_series(
-            s.skin
-                .iter()
-                .map(|q| v.project(*q))
-                .filter(|xy| ext.contains(*xy))
-                .map(|xy| Circle::new(xy, 1, SKIN_CYAN.filled())),
-        )
-        .map_err(plot_err)?;
+    dots(&mut chart, &s.skin, 1, SKIN_CYAN)?;
     // Cloud: far to near, darker when farther.
     let mut pts: Vec<(f64, (f64, f64))> = s
         .cloud
@@ -561,15 +564,7 @@ fn draw_panel(area: &Area<'_>, p: &Panel<'_>) -> anyhow::Result<()> {
         }
     }
     // Contour under the model line, so that both show.
-    chart
-        .draw_series(
-            s.contour
-                .iter()
-                .map(|q| v.project(*q))
-                .filter(|xy| ext.contains(*xy))
-                .map(|xy| Circle::new(xy, 3, CONTOUR_MAGENTA.filled())),
-        )
-        .map_err(plot_err)?;
+    dots(&mut chart, &s.contour, 3, CONTOUR_MAGENTA)?;
     let model_width = if s.model.len() > 1 { 2 } else { 3 };
     for line in &s.model {
         let l: Vec<(f64, f64)> = line.iter().map(|q| v.project(*q)).collect();
