@@ -805,11 +805,11 @@ fn a_mask_mostly_on_the_background_still_gets_the_skin_near_the_mouth() {
 /// The ring changes only the facing, and only as `robust::skin_check` says: on the regression
 /// scenes (seed 7, every state, clean and behind a spoon), an estimate with the ring has the
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
-/// corner axis by the state's tilt (flagged `skin_facing`), or the lips' and that turned
-/// normal blended with the state's weight (`robust::skin_check`'s priors: closed 3° and 0.9,
-/// half-open 2.5° and 0.85, open 2° and 0.5; behind an occluder closed 0.8, half-open 0.7),
-/// or,
-/// without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
+/// corner axis by the state's tilt and its leans from the line of sight scaled by the state's
+/// view gains (flagged `skin_facing`), or the lips' and that normal blended with the state's
+/// weight (`robust::skin_check`'s priors: closed 3°, gains 1 / 0.99 and weight 0.9, half-open
+/// 2.5°, 1 / 0.97 and 0.85, open 2°, 0.93 / 0.95 and 0.8; behind an occluder closed 0.8,
+/// half-open 0.7, open 0.5), or, without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
 /// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
 #[test]
 fn the_skin_ring_changes_only_the_facing() {
@@ -844,14 +844,17 @@ fn the_skin_ring_changes_only_the_facing() {
                     };
                     let plane = towards_camera(skin.plane.normal, c);
                     let occluded = lips.quality.flags.has(QualityFlags::OCCLUDER);
-                    let (tilt_deg, weight) = match (lips.state, occluded) {
-                        (MouthState::Closed, false) => (3.0, 0.9),
-                        (MouthState::Closed, true) => (3.0, 0.8),
-                        (MouthState::HalfOpen, false) => (2.5, 0.85),
-                        (MouthState::HalfOpen, true) => (2.5, 0.7),
-                        (MouthState::Open, _) => (2.0, 0.5),
+                    // (tilt, weight, view gain across and up the mouth).
+                    let (tilt_deg, weight, gains) = match (lips.state, occluded) {
+                        (MouthState::Closed, false) => (3.0, 0.9, (1.0, 0.99)),
+                        (MouthState::Closed, true) => (3.0, 0.8, (1.0, 0.99)),
+                        (MouthState::HalfOpen, false) => (2.5, 0.85, (1.0, 0.97)),
+                        (MouthState::HalfOpen, true) => (2.5, 0.7, (1.0, 0.97)),
+                        (MouthState::Open, false) => (2.0, 0.8, (0.93, 0.95)),
+                        (MouthState::Open, true) => (2.0, 0.5, (0.93, 0.95)),
                     };
-                    let n = rotated_up(plane, lips.pose.x_axis, tilt_deg);
+                    let up = rotated_up(plane, lips.pose.x_axis, tilt_deg);
+                    let n = lean_scaled(up, c, lips.pose.x_axis, gains);
                     let disagree = deg(lips.pose.normal, n) > 10.0;
                     let expected = if with.quality.flags.has(QualityFlags::SKIN_FACING) {
                         facing += 1;
@@ -892,6 +895,32 @@ fn the_skin_ring_changes_only_the_facing() {
 
 /// `n` rotated by `deg` about the part of `axis` normal to it (Rodrigues), the way that moves
 /// it up in the image (camera -y).
+/// `n` with the tangents of its leans from the line of sight at `centre_mm` (along the
+/// corner axis, and across it) multiplied by `gains`, in f64.
+fn lean_scaled(n: [f32; 3], centre_mm: [f32; 3], axis: [f32; 3], gains: (f64, f64)) -> [f32; 3] {
+    let unit = |v: [f64; 3]| {
+        let len = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        v.map(|x| x / len)
+    };
+    let dot = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| a[k] * b[k]).sum::<f64>();
+    let n = n.map(f64::from);
+    let sight = unit(centre_mm.map(|x| -f64::from(x)));
+    let axis = axis.map(f64::from);
+    let across = unit(std::array::from_fn(|k| {
+        axis[k] - dot(axis, sight) * sight[k]
+    }));
+    let up = [
+        sight[1] * across[2] - sight[2] * across[1],
+        sight[2] * across[0] - sight[0] * across[2],
+        sight[0] * across[1] - sight[1] * across[0],
+    ];
+    let (tan_across, tan_up) = (dot(n, across) / dot(n, sight), dot(n, up) / dot(n, sight));
+    let out: [f64; 3] = std::array::from_fn(|k| {
+        sight[k] + gains.0 * tan_across * across[k] + gains.1 * tan_up * up[k]
+    });
+    unit(out).map(|x| x as f32)
+}
+
 fn rotated_up(n: [f32; 3], axis: [f32; 3], deg: f32) -> [f32; 3] {
     let along = axis.iter().zip(&n).map(|(a, b)| a * b).sum::<f32>();
     let a: [f32; 3] = std::array::from_fn(|k| axis[k] - along * n[k]);
@@ -1056,4 +1085,46 @@ fn the_inner_contour_follows_the_edge_of_both_lips() {
             "{state:?}: the lower lip's contour lies {median:+.2} mm from the upper's (median)"
         );
     }
+}
+
+/// A circle has no axis, so an open mouth's corner axis (the pose's x axis, about which the
+/// skin normal is turned up) comes from the inner contour's bowl: its corners lie behind its
+/// top and bottom (`robust::Bowl::corner_axis`). Before, it was the camera's x axis projected
+/// into the lips' plane for any ring that is not clearly elongated, so it ignored the head's
+/// roll (regression scenes, seed 7, open and clean, roll up to 35°: 16.6° off on average
+/// before, 5.3° now).
+#[test]
+fn an_open_mouths_corner_axis_follows_the_head_roll() {
+    let mut errs_deg = Vec::new();
+    for (i, s) in scenes(SynthState::Open, Perturb::None, 12)
+        .iter()
+        .enumerate()
+    {
+        let cfg = Config {
+            state: StatePolicy::Given(MouthState::Open),
+            ..Config::default()
+        };
+        let est = run_depth(s, &cfg).unwrap_or_else(|e| panic!("scene {i}: {e}"));
+        let [yaw, pitch, roll] = s
+            .truth
+            .head_ypr_deg
+            .expect("synthetic truth")
+            .map(f64::to_radians);
+        // R = Ry(yaw) Rx(pitch) Rz(roll) applied to (1, 0, 0).
+        let (cr, sr) = (roll.cos(), roll.sin());
+        let x = [cr, sr * pitch.cos(), sr * pitch.sin()];
+        let corner = [
+            x[0] * yaw.cos() + x[2] * yaw.sin(),
+            x[1],
+            -x[0] * yaw.sin() + x[2] * yaw.cos(),
+        ];
+        // An axis, not a direction: the angle between the lines.
+        let c = deg(est.pose.x_axis, f3(corner));
+        errs_deg.push(c.min(180.0 - c));
+    }
+    let mean = errs_deg.iter().sum::<f32>() / errs_deg.len() as f32;
+    assert!(
+        mean < 7.0,
+        "corner axis {mean:.1}° off on average: {errs_deg:?}"
+    );
 }

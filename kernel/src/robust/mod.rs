@@ -9,15 +9,17 @@
 //!    fitted with a direct (Halir-Flusser) ellipse or a Hyper circle, refined geometrically,
 //!    trimmed, traced again in the ellipse's own coordinates and refitted. The posture plane is
 //!    fitted to the 3D contour with a symmetric bowl term (the corners of the inner contour lie
-//!    deeper than its top and bottom), so a missing arc does not tilt it.
+//!    deeper than its top and bottom), so a missing arc does not tilt it. A circle has no axis:
+//!    an open mouth's corner axis is where that bowl lies deepest ([`Bowl::corner_axis`]).
 //! 4. **Closed** ([`closed`]): the lip line is the groove on the lip surface; the centre is
 //!    its middle between the corners. The normal is the outer lip border's plane (on the skin,
 //!    past the lips' asymmetry), refitted to the points behind it when lip points lie behind
 //!    it (the far lip's border hidden behind its crest); the lip surface's normal at the
 //!    centre when there is no usable border.
 //! 5. **Skin** ([`skin_check`], after the estimate, with a skin ring): the plane of the skin
-//!    around the mask, turned up by a face prior (it faces below the mouth's normal), checks
-//!    the facing and is blended with it. An estimate centred far in front of that plane fitted
+//!    around the mask, turned up by a face prior (it faces below the mouth's normal) and
+//!    brought back towards the line of sight (it turns further than the face), checks the
+//!    facing and is blended with it. An estimate centred far in front of that plane fitted
 //!    a spoon in the lips' place, and is made again without what lies in front
 //!    ([`skin_front`]).
 //!
@@ -415,6 +417,7 @@ fn contour_plane(
         w_centre_mm: k[0],
         bowl: Bowl {
             kappa: k[3],
+            mu: k[4],
             scale_mm: s,
         },
         metrics,
@@ -426,13 +429,40 @@ fn contour_plane(
 #[derive(Debug, Clone, Copy)]
 struct Bowl {
     kappa: f32,
+    /// The `μ e1 e2` term's coefficient, mm.
+    mu: f32,
     scale_mm: f32,
 }
+
+/// A bowl shallower than this at the contour's RMS radius gives no corner axis
+/// ([`Bowl::corner_axis`]), mm.
+const BOWL_AXIS_MIN_MM: f32 = 0.5;
 
 /// Arc-length samples of [`Bowl::mean_on_ellipse_mm`].
 const RIM_SAMPLES: usize = 64;
 
 impl Bowl {
+    /// The in-plane direction (lip-frame `u`, `v`, unit, `u >= 0`) in which the bowl lies
+    /// furthest behind its centre: the mouth's corner axis, for a contour that is nearly
+    /// round (`κ e1² + μ e1 e2` on a circle is `κ/2 (1 + cos 2θ) + μ/2 sin 2θ`, deepest,
+    /// at the least `w`, where `2θ` points along `(-κ, -μ)`). `axis` is the model's `e1`
+    /// direction. `None` for a bowl shallower than [`BOWL_AXIS_MIN_MM`] or a non-finite one.
+    fn corner_axis(&self, axis: (f32, f32)) -> Option<(f32, f32)> {
+        let depth_mm = crate::math::hypot(self.kappa, self.mu);
+        if !(depth_mm >= BOWL_AXIS_MIN_MM) || !depth_mm.is_finite() {
+            return None;
+        }
+        let (cos_2t, sin_2t) = (-self.kappa / depth_mm, -self.mu / depth_mm);
+        // Half the angle: cos θ >= 0, sin θ with the sign of sin 2θ.
+        let cos_t = crate::math::sqrt(((1.0 + cos_2t) * 0.5).max(0.0));
+        let sin_t = libm::copysignf(crate::math::sqrt(((1.0 - cos_2t) * 0.5).max(0.0)), sin_2t);
+        let (u, v) = (
+            axis.0 * cos_t - axis.1 * sin_t,
+            axis.1 * cos_t + axis.0 * sin_t,
+        );
+        Some(if u < 0.0 { (-u, -v) } else { (u, v) })
+    }
+
     /// The bowl's mean over the ellipse (semi-axes `a_mm` along the model's major axis, `b_mm`
     /// across, around its centre), weighted by arc length, mm: how far the contour's mean
     /// depth lies from its depth at the centre. The `μ e1 e2` term averages to zero on a
@@ -893,7 +923,18 @@ fn open_estimate(
         }
         Curve::Circle(_) => (1.0, 0.0),
     };
-    let plane = contour_plane(&mut r.contour, centre2, axis)?;
+    let mut plane = contour_plane(&mut r.contour, centre2, axis)?;
+    // A circle has no axis of its own: the mouth's corners are where its bowl is deepest,
+    // unless an occluder may have taken part of it. The bowl is then fitted again along them.
+    let mut x_local = axis;
+    if matches!(r.curve, Curve::Circle(_)) && flags & QualityFlags::OCCLUDER == 0 {
+        if let Some(corners) = plane.bowl.corner_axis(axis) {
+            if let Ok(refit) = contour_plane(&mut r.contour, centre2, corners) {
+                x_local = refit.bowl.corner_axis(corners).unwrap_or(corners);
+                plane = refit;
+            }
+        }
+    }
     let plane_metrics = plane.metrics;
     let (sa, sb) = r.curve.semi_axes_mm();
     let f = &a.frame;
@@ -938,7 +979,7 @@ fn open_estimate(
             inner_normal
         }
     };
-    let x_dir = f.dir_to_camera([axis.0, axis.1, 0.0]);
+    let x_dir = f.dir_to_camera([x_local.0, x_local.1, 0.0]);
     // Outward at the centre itself: the outer border's normal was oriented at another point,
     // which at a grazing angle can lie on the other side of the line of sight.
     let normal = towards_camera(normal, centre);
@@ -1359,6 +1400,7 @@ mod tests {
     fn the_bowl_mean_weights_the_curve_by_arc_length() {
         let bowl = Bowl {
             kappa: -1.2,
+            mu: 0.0,
             scale_mm: 10.0,
         };
         let circle = bowl.mean_on_ellipse_mm(20.0, 20.0);
@@ -1374,6 +1416,7 @@ mod tests {
         // No bowl (the plane fitted without its quadratic terms): no shift.
         let flat = Bowl {
             kappa: 0.0,
+            mu: 0.0,
             scale_mm: 10.0,
         };
         assert_eq!(flat.mean_on_ellipse_mm(20.0, 6.0), 0.0);
@@ -1395,6 +1438,7 @@ mod tests {
         let (a_mm, b_mm, d_mm) = (20.0f32, 6.0f32, 3.0f32);
         let bowl_only = Bowl {
             kappa: 1.0,
+            mu: 0.0,
             scale_mm: a_mm,
         };
         // m: the arc-length mean of (x/a)² on this ellipse.
@@ -1416,5 +1460,61 @@ mod tests {
         let mean = plane.mean_depth_mm(a_mm, b_mm);
         assert!(mean.abs() < 0.05, "mean depth {mean} ({plane:?})");
         assert!(plane.normal_local[2] > 0.999, "{plane:?}");
+    }
+
+    /// A round contour whose corners (along `φ`) lie `d` behind its top and bottom, on a
+    /// tilted plane, fitted along the lip frame's x axis: the corner axis comes out along `φ`
+    /// (as a line: `u >= 0`), and again when the bowl is fitted along it; a bowl shallower
+    /// than [`BOWL_AXIS_MIN_MM`] gives none.
+    #[test]
+    fn a_round_contours_corner_axis_is_where_its_bowl_is_deepest() {
+        let r_mm = 15.0f32;
+        let contour_of = |phi: f32, d_mm: f32| {
+            let (sp, cp) = crate::math::sin_cos(phi);
+            let mut contour = Contour {
+                points: [[0.0; 3]; BINS],
+                traced: [true; BINS],
+                occluded: 0,
+                edge_offset_mm: 0.0,
+            };
+            for (k, p) in contour.points.iter_mut().enumerate() {
+                let (s, c) = crate::math::sin_cos(k as f32 * core::f32::consts::TAU / BINS as f32);
+                let (u, v) = (r_mm * c, r_mm * s);
+                let along = (u * cp + v * sp) / r_mm;
+                *p = [u, v, 4.0 + 0.3 * u - 0.2 * v - d_mm * along * along];
+            }
+            contour
+        };
+        for phi_deg in [-80.0f32, -35.0, -10.0, 0.0, 20.0, 45.0, 70.0, 90.0] {
+            let phi = phi_deg.to_radians();
+            let mut contour = contour_of(phi, 2.0);
+            let plane = contour_plane(&mut contour, [0.0, 0.0], (1.0, 0.0)).expect("a plane");
+            let corners = plane.bowl.corner_axis((1.0, 0.0)).expect("a corner axis");
+            let (sp, cp) = crate::math::sin_cos(phi);
+            assert!(corners.0 >= 0.0, "{phi_deg}: {corners:?}");
+            assert!(
+                (corners.0 * cp + corners.1 * sp).abs() > 0.9995,
+                "{phi_deg}: {corners:?}"
+            );
+            // Fitted along the corner axis, the bowl is `κ e1²` alone and gives it again.
+            let refit = contour_plane(&mut contour, [0.0, 0.0], corners).expect("a plane");
+            assert!(
+                refit.bowl.mu.abs() < 1e-3 * refit.bowl.kappa.abs(),
+                "{refit:?}"
+            );
+            let again = refit.bowl.corner_axis(corners).expect("a corner axis");
+            assert!(
+                (again.0 * cp + again.1 * sp).abs() > 0.9995,
+                "{phi_deg}: {again:?}"
+            );
+            // The tilt is the plane's whichever the bowl's axis.
+            for p in [plane, refit] {
+                let n = p.normal_local;
+                assert!((n[0] / n[2] + 0.3).abs() < 1e-3 && (n[1] / n[2] - 0.2).abs() < 1e-3);
+            }
+        }
+        let mut shallow = contour_of(0.3, 0.4);
+        let plane = contour_plane(&mut shallow, [0.0, 0.0], (1.0, 0.0)).expect("a plane");
+        assert_eq!(plane.bowl.corner_axis((1.0, 0.0)), None, "{plane:?}");
     }
 }

@@ -21,6 +21,17 @@
 //! On recorded faces this lean should be re-measured (`scripts/diag/candidates.py` prints
 //! each cue's lean, `docs/DEVELOPING.md`).
 //!
+//! The skin plane also turns further than the face: the ring is a band of the image around
+//! the mask, and on a face turned away from the camera a band of the image reaches farther
+//! round the convex face on its far side than on its near side, where the surface curves
+//! back. On the clean scenes of the fourteenth session's sets the skin's error grew by 5.2 %
+//! of the head's yaw and 2.8 % of its pitch for open mouths (their ring, round the largest
+//! mask, reaches farthest out), 2.1 % of the pitch for half-open ones and 1.4 % for closed
+//! ones. So the turned normal's lean from the line of sight is scaled down by the state's
+//! view gains ([`SkinPrior::view_gain_across`], [`SkinPrior::view_gain_up`]), along the
+//! mouth's corner axis and across it. Like the tilt, the gains are the generator's face
+//! model and should be re-measured on recorded faces.
+//!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
 //! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 4 mm from the
@@ -42,7 +53,7 @@
 //! 1.69, behind a spoon 4.60 / 3.24 / 1.79.
 
 use crate::estimate::{Estimate, QualityFlags};
-use crate::geom::{add, cross, dot, normalize, scale, towards_camera};
+use crate::geom::{add, cross, dot, normalize, scale, sub, towards_camera};
 use crate::pose::Pose;
 use crate::skin::SkinRing;
 use crate::state::MouthState;
@@ -75,6 +86,12 @@ struct SkinPrior {
     /// it lies over part of the ring too, and what the host's trim leaves of the ring is
     /// one-sided).
     weight_occluded: f32,
+    /// Gain on the (turned) skin normal's lean from the line of sight along the mouth's
+    /// corner axis (left-right), after the tilt: below 1, the normal is brought back towards
+    /// the camera ([`towards_view`]).
+    view_gain_across: f32,
+    /// ... and across it (up-down).
+    view_gain_up: f32,
 }
 
 /// The skin prior of each state, chosen together on the 1,440 development scenes of
@@ -102,6 +119,16 @@ struct SkinPrior {
 /// 1.554 / 2.509, 0.9 1.065 / 1.523 but 2.713 behind a spoon with one weight for all; open 0.5
 /// 1.061 / 1.694 / 1.816 kept (0.55: 1.065 / 1.684; occluded 0.45: spoon 1.800, held-out and
 /// fresh sets 1.756 -> 1.778).
+///
+/// The view gains and the open weight (fourteenth session), scanned on the traced cues, mean
+/// degrees clean / poor segmentation / spoon, the tilts kept (scanned again: still the best).
+/// Closed and half-open on the 2,340 scenes of 14 sets (the 1,350 development scenes,
+/// held-out and four fresh sets, `docs/DEVELOPING.md`): closed gains 1 / 1 1.172 / 1.962 /
+/// 3.047, **1 / 0.99** 1.165 / 1.943 / 3.003, 1 / 0.98 1.186 / 1.930 / 2.959; half-open 1 / 1
+/// 1.053 / 1.666 / 2.281, **1 / 0.97** 0.992 / 1.539 / 2.184 (0.99 or 1.01 across: worse).
+/// Open on 2,610 scenes (the same and fresh-14a), once its corner axis came from its bowl:
+/// gains 0.95 / 0.96 and weight 0.65 (the choice before the axis) 0.908 / 1.366 / 1.725,
+/// **0.93 / 0.95 and 0.8** 0.874 / 1.264 / 1.705 (weights 0.75-0.85 within 0.01°).
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
@@ -110,6 +137,8 @@ const fn prior(state: MouthState) -> SkinPrior {
             tilt_sin: 0.052_335_96,
             weight: 0.9,
             weight_occluded: 0.8,
+            view_gain_across: 1.0,
+            view_gain_up: 0.99,
         },
         // 2.5°.
         MouthState::HalfOpen => SkinPrior {
@@ -117,13 +146,17 @@ const fn prior(state: MouthState) -> SkinPrior {
             tilt_sin: 0.043_619_39,
             weight: 0.85,
             weight_occluded: 0.7,
+            view_gain_across: 1.0,
+            view_gain_up: 0.97,
         },
         // 2.0°.
         MouthState::Open => SkinPrior {
             tilt_cos: 0.999_390_8,
             tilt_sin: 0.034_899_5,
-            weight: 0.5,
+            weight: 0.8,
             weight_occluded: 0.5,
+            view_gain_across: 0.93,
+            view_gain_up: 0.95,
         },
     }
 }
@@ -141,6 +174,26 @@ fn turned_up(n: [f32; 3], x_axis: [f32; 3], p: SkinPrior) -> [f32; 3] {
         across
     };
     normalize(add(scale(n, p.tilt_cos), scale(up, p.tilt_sin))).unwrap_or(n)
+}
+
+/// `n` with its lean from the line of sight at `centre_mm` scaled by the prior's view gains:
+/// the components of `n` normal to the line of sight, along the corner axis `x_axis` (made
+/// normal to the line of sight) and across it, are multiplied by
+/// [`SkinPrior::view_gain_across`] and [`SkinPrior::view_gain_up`] (the tangent of each lean
+/// scaled). `n` itself when the centre or the axis gives no frame.
+fn towards_view(n: [f32; 3], centre_mm: [f32; 3], x_axis: [f32; 3], p: SkinPrior) -> [f32; 3] {
+    let Some(sight) = normalize(scale(centre_mm, -1.0)) else {
+        return n;
+    };
+    let Some(across) = normalize(sub(x_axis, scale(sight, dot(sight, x_axis)))) else {
+        return n;
+    };
+    let up = cross(sight, across);
+    let lean = add(
+        scale(across, p.view_gain_across * dot(n, across)),
+        scale(up, p.view_gain_up * dot(n, up)),
+    );
+    normalize(add(scale(sight, dot(n, sight)), lean)).unwrap_or(n)
 }
 
 /// Score factor of an estimate that takes the skin's facing: two estimates of the facing
@@ -166,6 +219,8 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     trace_normal!("skin", plane);
     let n = turned_up(plane, e.pose.x_axis, p);
     trace_normal!("skin_up", n);
+    let n = towards_view(n, c, e.pose.x_axis, p);
+    trace_normal!("skin_view", n);
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
         // They agree: the blend.
@@ -257,5 +312,48 @@ mod tests {
         // A corner axis parallel to the normal gives no direction to turn in.
         let (n, _) = leaning_down(3.0, 10.0);
         assert_eq!(turned_up(n, n, p), n);
+    }
+
+    /// The view gains scale the tangent of the normal's lean from the line of sight, along the
+    /// corner axis and across it, wherever the mouth is in the image; the line of sight itself
+    /// and gains of 1 change nothing.
+    #[test]
+    fn the_view_gains_scale_the_lean_from_the_line_of_sight() {
+        let p = SkinPrior {
+            view_gain_across: 0.9,
+            view_gain_up: 0.8,
+            ..prior(MouthState::Open)
+        };
+        let unit = SkinPrior {
+            view_gain_across: 1.0,
+            view_gain_up: 1.0,
+            ..p
+        };
+        for centre in [
+            [0.0f32, 0.0, 300.0],
+            [-60.0, 40.0, 250.0],
+            [80.0, -30.0, 340.0],
+        ] {
+            let sight = normalize(scale(centre, -1.0)).unwrap();
+            // A corner axis across the line of sight, rolled 20° in the image.
+            let x_axis = normalize(cross([0.342, -0.940, 0.0], sight)).unwrap();
+            let up = cross(sight, x_axis);
+            assert!(dot(towards_view(sight, centre, x_axis, p), sight) > 1.0 - 1e-6);
+            for (dir, gain) in [(x_axis, 0.9f32), (up, 0.8), (scale(up, -1.0), 0.8)] {
+                let tan = libm::tanf(30f32.to_radians());
+                let n = normalize(add(sight, scale(dir, tan))).unwrap();
+                let m = towards_view(n, centre, x_axis, p);
+                let tan_m = dot(m, dir) / dot(m, sight);
+                assert!((tan_m - gain * tan).abs() < 1e-5, "{centre:?}: {tan_m}");
+                // The other lean stays zero.
+                let other = cross(sight, dir);
+                assert!(dot(m, other).abs() < 1e-6, "{centre:?}");
+                let same = towards_view(n, centre, x_axis, unit);
+                assert!(dot(same, n) > 1.0 - 1e-6, "{centre:?}");
+            }
+        }
+        // A corner axis along the line of sight gives no frame: unchanged.
+        let n = normalize([0.1, 0.2, -1.0]).unwrap();
+        assert_eq!(towards_view(n, [0.0, 0.0, 300.0], [0.0, 0.0, -1.0], p), n);
     }
 }
