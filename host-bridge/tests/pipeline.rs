@@ -807,9 +807,11 @@ fn a_mask_mostly_on_the_background_still_gets_the_skin_near_the_mouth() {
 /// lips' centre, state and model; its normal is the skin plane's turned up about the mouth's
 /// corner axis by the state's tilt and its leans from the line of sight scaled by the state's
 /// view gains (flagged `skin_facing`), or the lips' and that normal blended with the state's
-/// weight (`robust::skin_check`'s priors: closed 3°, gains 1 / 0.99 and weight 0.9, half-open
-/// 2.5°, 1 / 0.97 and 0.85, open 2°, 0.93 / 0.95 and 0.8; behind an occluder closed 0.8,
-/// half-open 0.7, open 0.5), or, without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
+/// weight, after it is carried from the ring's centroid to the centre unless the estimate is
+/// flagged `occluder` or `background` (`robust::skin_check`'s priors: closed 3°, gains 1 /
+/// 0.99, 0.3° per mm across and weight 0.9, half-open 2.5°, 1 / 0.97, 0.3° and 0.1° per mm and
+/// 0.85, open 2°, 0.93 / 0.95, none and 0.8; behind an occluder closed 0.8, half-open 0.7,
+/// open 0.5), or, without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
 /// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
 #[test]
 fn the_skin_ring_changes_only_the_facing() {
@@ -844,14 +846,15 @@ fn the_skin_ring_changes_only_the_facing() {
                     };
                     let plane = towards_camera(skin.plane.normal, c);
                     let occluded = lips.quality.flags.has(QualityFlags::OCCLUDER);
-                    // (tilt, weight, view gain across and up the mouth).
-                    let (tilt_deg, weight, gains) = match (lips.state, occluded) {
-                        (MouthState::Closed, false) => (3.0, 0.9, (1.0, 0.99)),
-                        (MouthState::Closed, true) => (3.0, 0.8, (1.0, 0.99)),
-                        (MouthState::HalfOpen, false) => (2.5, 0.85, (1.0, 0.97)),
-                        (MouthState::HalfOpen, true) => (2.5, 0.7, (1.0, 0.97)),
-                        (MouthState::Open, false) => (2.0, 0.8, (0.93, 0.95)),
-                        (MouthState::Open, true) => (2.0, 0.5, (0.93, 0.95)),
+                    // (tilt, weight, view gains across and up the mouth, turn per mm across
+                    // and up the mouth in degrees).
+                    let (tilt_deg, weight, gains, turn_deg_per_mm) = match (lips.state, occluded) {
+                        (MouthState::Closed, false) => (3.0, 0.9, (1.0, 0.99), (0.3, 0.0)),
+                        (MouthState::Closed, true) => (3.0, 0.8, (1.0, 0.99), (0.3, 0.0)),
+                        (MouthState::HalfOpen, false) => (2.5, 0.85, (1.0, 0.97), (0.3, 0.1)),
+                        (MouthState::HalfOpen, true) => (2.5, 0.7, (1.0, 0.97), (0.3, 0.1)),
+                        (MouthState::Open, false) => (2.0, 0.8, (0.93, 0.95), (0.0, 0.0)),
+                        (MouthState::Open, true) => (2.0, 0.5, (0.93, 0.95), (0.0, 0.0)),
                     };
                     let up = rotated_up(plane, lips.pose.x_axis, tilt_deg);
                     let n = lean_scaled(up, c, lips.pose.x_axis, gains);
@@ -867,6 +870,14 @@ fn the_skin_ring_changes_only_the_facing() {
                     } else {
                         blended += 1;
                         assert_eq!(with.quality, lips.quality, "{name}");
+                        let doubtful = lips.quality.flags.has(QualityFlags::OCCLUDER)
+                            || lips.quality.flags.has(QualityFlags::BACKGROUND);
+                        let n = if doubtful {
+                            n
+                        } else {
+                            let d = std::array::from_fn(|k| skin.plane.point_mm[k] - c[k]);
+                            carried(n, d, lips.pose.normal, lips.pose.x_axis, turn_deg_per_mm)
+                        };
                         let b: [f32; 3] = std::array::from_fn(|k| {
                             (1.0 - weight) * lips.pose.normal[k] + weight * n[k]
                         });
@@ -919,6 +930,31 @@ fn lean_scaled(n: [f32; 3], centre_mm: [f32; 3], axis: [f32; 3], gains: (f64, f6
         sight[k] + gains.0 * tan_across * across[k] + gains.1 * tan_up * up[k]
     });
     unit(out).map(|x| x as f32)
+}
+
+/// `n` less the turn a face of curvature `turn_deg_per_mm` (along `x_axis`, and along
+/// `normal × x_axis`) gives over the offset `d_mm` from the centre, in f64.
+fn carried(
+    n: [f32; 3],
+    d_mm: [f32; 3],
+    normal: [f32; 3],
+    x_axis: [f32; 3],
+    turn_deg_per_mm: (f64, f64),
+) -> [f32; 3] {
+    let [n, d, z, x] = [n, d_mm, normal, x_axis].map(|v| v.map(f64::from));
+    let up = [
+        z[1] * x[2] - z[2] * x[1],
+        z[2] * x[0] - z[0] * x[2],
+        z[0] * x[1] - z[1] * x[0],
+    ];
+    let dot = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| a[k] * b[k]).sum::<f64>();
+    let (ta, tu) = (
+        turn_deg_per_mm.0.to_radians() * dot(d, x),
+        turn_deg_per_mm.1.to_radians() * dot(d, up),
+    );
+    let m: [f64; 3] = std::array::from_fn(|k| n[k] - ta * x[k] - tu * up[k]);
+    let len = dot(m, m).sqrt();
+    m.map(|v| (v / len) as f32)
 }
 
 fn rotated_up(n: [f32; 3], axis: [f32; 3], deg: f32) -> [f32; 3] {
@@ -1127,4 +1163,40 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
         mean < 7.0,
         "corner axis {mean:.1}° off on average: {errs_deg:?}"
     );
+}
+
+/// Regression guards for the whole robust mode as `mouthpose fit` runs it (the skin ring
+/// included), on the clean regression scenes (seed 7, 12 per state): the mean angle error may
+/// not exceed (closed, half-open, open) degrees. Measured: at the end of the thirteenth session
+/// 1.05 / 0.95 / 0.98; with the fourteenth session's corner axis, view gains and the skin
+/// normal carried to the centre 0.87 / 0.83 / 0.67.
+const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
+    (SynthState::Closed, 1.0),
+    (SynthState::HalfOpen, 0.9),
+    (SynthState::Open, 0.8),
+];
+
+#[test]
+fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (state, max_mean_deg) in CLEAN_GUARDS_WITH_RING_DEG {
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let angles: Vec<f32> = scenes(state, Perturb::None, 12)
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let e = run_fed(s, &cfg, Some(DEFAULT_RING))
+                    .unwrap_or_else(|err| panic!("{state:?} {i}: {err}"));
+                deg(e.pose.normal, f3(s.truth.normal))
+            })
+            .collect();
+        let mean = angles.iter().sum::<f32>() / angles.len() as f32;
+        assert!(
+            mean <= max_mean_deg,
+            "{state:?}: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
+        );
+    }
 }

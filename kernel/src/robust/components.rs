@@ -140,7 +140,8 @@ fn neighbour(key: [i16; 3], d: [i16; 3]) -> Option<[i16; 3]> {
     ])
 }
 
-/// Forward-neighbour rows `(di, dj)`: with `(0, 0)` for `k + 1` these cover [`FORWARD`].
+/// Forward-neighbour rows `(di, dj)`: with `(0, 0)` for `k + 1` these cover the forward half of
+/// the 26-neighbourhood (the tests' `FORWARD`).
 const ROWS: [[i16; 2]; 4] = [[0, 1], [1, -1], [1, 0], [1, 1]];
 
 /// The (x, y) part of [`crate::voxel::order_key`]: the rows of the key-sorted cells, in

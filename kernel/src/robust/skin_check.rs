@@ -32,6 +32,18 @@
 //! mouth's corner axis and across it. Like the tilt, the gains are the generator's face
 //! model and should be re-measured on recorded faces.
 //!
+//! Last, the ring's plane faces as the face does around the ring's centroid, and that is not
+//! the mouth centre: a yawed face's trimmed ring, or a mask that is not centred on the mouth,
+//! puts it a few millimetres to one side, where a convex face has turned. Where the lips agree
+//! with the skin and their centre is not in doubt (no occluder, no leak onto the background),
+//! the skin normal is carried from the centroid to the centre by the face's curvature
+//! ([`carried_to_centre`]). On the clean closed mouths of the fourteenth session's sets the
+//! skin's left-right error followed the centroid's offset from the true centre with r = 0.79
+//! (half-open 0.65); the turn that helps most is 0.3° per mm, under half of what the
+//! generator's faces (horizontal radius 60-90 mm: 0.6-1.0° per mm) would give for a point:
+//! the plane averages a band, and the offset is measured from the estimated centre. Open
+//! mouths, whose rings lie evenly round the mask (90 % within 1.6 mm), gain nothing from it.
+//!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
 //! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 4 mm from the
@@ -92,6 +104,12 @@ struct SkinPrior {
     view_gain_across: f32,
     /// ... and across it (up-down).
     view_gain_up: f32,
+    /// How far the skin normal turns per millimetre along the face's surface in the direction
+    /// of the corner axis, radians per mm (the face's curvature there, as the ring's plane
+    /// shows it: [`carried_to_centre`]).
+    turn_across_rad_per_mm: f32,
+    /// ... and across the corner axis (up-down).
+    turn_up_rad_per_mm: f32,
 }
 
 /// The skin prior of each state, chosen together on the 1,440 development scenes of
@@ -129,6 +147,17 @@ struct SkinPrior {
 /// Open on 2,610 scenes (the same and fresh-14a), once its corner axis came from its bowl:
 /// gains 0.95 / 0.96 and weight 0.65 (the choice before the axis) 0.908 / 1.366 / 1.725,
 /// **0.93 / 0.95 and 0.8** 0.874 / 1.264 / 1.705 (weights 0.75-0.85 within 0.01°).
+///
+/// The turns per mm (fourteenth session, the same 2,610 scenes, after the gains; the carry
+/// only in the blend and not for estimates flagged `occluder` or `background`): closed 0 /
+/// 0 1.167 / 1.993 / 3.064, 0.2° / 0 1.079 / 1.996, **0.3° / 0** 1.055 / 2.021 / 3.064,
+/// 0.4° / 0 1.053 / 2.061, 0.3° / 0.2° 1.014 / 2.091 (the up-down turn costs the masks that
+/// are too big or too small more than it gains); half-open 0 / 0 0.988 / 1.542 / 2.167,
+/// **0.3° / 0.1°** 0.902 / 1.457 / 2.167, 0.2° / 0.2° 0.886 / 1.466, 0.4° / 0.1° 0.932 /
+/// 1.484; open 0 / 0 0.874 / 1.261 / 1.706, 0.2° / 0 0.884 / 1.260, 0 / 0.1° 0.868 / 1.249
+/// (not kept: 0.006°). Carried in the disagreement check too, closed behind a spoon went
+/// 3.06 -> 3.28 (its 35 estimates without the `occluder` flag all take the skin's facing:
+/// the lips disagree with it, and their centre is not to be trusted either).
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
@@ -139,6 +168,9 @@ const fn prior(state: MouthState) -> SkinPrior {
             weight_occluded: 0.8,
             view_gain_across: 1.0,
             view_gain_up: 0.99,
+            // 0.3° per mm.
+            turn_across_rad_per_mm: 5.235_988e-3,
+            turn_up_rad_per_mm: 0.0,
         },
         // 2.5°.
         MouthState::HalfOpen => SkinPrior {
@@ -148,6 +180,9 @@ const fn prior(state: MouthState) -> SkinPrior {
             weight_occluded: 0.7,
             view_gain_across: 1.0,
             view_gain_up: 0.97,
+            // 0.3° and 0.1° per mm.
+            turn_across_rad_per_mm: 5.235_988e-3,
+            turn_up_rad_per_mm: 1.745_329e-3,
         },
         // 2.0°.
         MouthState::Open => SkinPrior {
@@ -157,6 +192,8 @@ const fn prior(state: MouthState) -> SkinPrior {
             weight_occluded: 0.5,
             view_gain_across: 0.93,
             view_gain_up: 0.95,
+            turn_across_rad_per_mm: 0.0,
+            turn_up_rad_per_mm: 0.0,
         },
     }
 }
@@ -196,6 +233,31 @@ fn towards_view(n: [f32; 3], centre_mm: [f32; 3], x_axis: [f32; 3], p: SkinPrior
     normalize(add(scale(sight, dot(n, sight)), lean)).unwrap_or(n)
 }
 
+/// `n`, the normal of the skin plane through the ring's centroid `ring_mm`, carried to the
+/// mouth centre `centre_mm` over a face of the prior's curvature: turned by
+/// [`SkinPrior::turn_across_rad_per_mm`] per mm that the centroid lies along the pose's corner
+/// axis from the centre (towards the centre's side, as a convex face turns), and by
+/// [`SkinPrior::turn_up_rad_per_mm`] per mm across it (small-angle: the turns are added to `n`
+/// as tangent vectors). `n` itself if that gives no unit vector.
+fn carried_to_centre(
+    n: [f32; 3],
+    ring_mm: [f32; 3],
+    centre_mm: [f32; 3],
+    pose: Pose,
+    p: SkinPrior,
+) -> [f32; 3] {
+    let offset = sub(ring_mm, centre_mm);
+    let up = cross(pose.normal, pose.x_axis);
+    let turn = add(
+        scale(
+            pose.x_axis,
+            p.turn_across_rad_per_mm * dot(offset, pose.x_axis),
+        ),
+        scale(up, p.turn_up_rad_per_mm * dot(offset, up)),
+    );
+    normalize(sub(n, turn)).unwrap_or(n)
+}
+
 /// Score factor of an estimate that takes the skin's facing: two estimates of the facing
 /// disagreed, so it is low quality (an estimate scores at most 1).
 const SKIN_SCORE_FACTOR: f32 = 0.45;
@@ -224,11 +286,20 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
     // Both are unit normals: the angle exceeds the limit when their cosine is below its.
     if !(dot(e.pose.normal, n) < MIN_AGREEMENT_COS) {
         // They agree: the blend.
-        let w = if e.quality.flags.0 & QualityFlags::OCCLUDER != 0 {
+        let flags = e.quality.flags.0;
+        let w = if flags & QualityFlags::OCCLUDER != 0 {
             p.weight_occluded
         } else {
             p.weight
         };
+        // Where the lips agree with the skin and nothing flags their centre as doubtful, the
+        // skin normal is carried from the ring's centroid to the centre.
+        let n = if flags & (QualityFlags::OCCLUDER | QualityFlags::BACKGROUND) == 0 {
+            carried_to_centre(n, skin.plane.point_mm, c, e.pose, p)
+        } else {
+            n
+        };
+        trace_normal!("skin_carried", n);
         let blend = add(scale(e.pose.normal, 1.0 - w), scale(n, w));
         if let Some(pose) = normalize(blend).and_then(|b| Pose::new(c, b, e.pose.x_axis)) {
             e.pose = pose;
@@ -355,5 +426,51 @@ mod tests {
         // A corner axis along the line of sight gives no frame: unchanged.
         let n = normalize([0.1, 0.2, -1.0]).unwrap();
         assert_eq!(towards_view(n, [0.0, 0.0, 300.0], [0.0, 0.0, -1.0], p), n);
+    }
+
+    /// On a face curved as the prior says, the plane of a ring whose centroid lies off the
+    /// centre faces as the surface does at the centroid; carried to the centre it faces as the
+    /// surface does there. No offset or no curvature changes nothing.
+    #[test]
+    fn the_skin_normal_is_carried_from_the_rings_centroid_to_the_centre() {
+        let (r_across_mm, r_up_mm) = (80.0f32, 120.0f32);
+        let p = SkinPrior {
+            turn_across_rad_per_mm: 1.0 / r_across_mm,
+            turn_up_rad_per_mm: 1.0 / r_up_mm,
+            ..prior(MouthState::Closed)
+        };
+        let centre = [20.0f32, -10.0, 300.0];
+        let facing = normalize([0.2, -0.1, -1.0]).unwrap();
+        let x_axis = normalize(cross([0.0, 1.0, 0.0], facing)).unwrap();
+        let pose = Pose::new(centre, facing, x_axis).unwrap();
+        let up = cross(pose.normal, pose.x_axis);
+        for (du, dv) in [(3.0f32, -2.0f32), (-5.0, 1.5), (0.5, 4.0)] {
+            let ring = add(centre, add(scale(pose.x_axis, du), scale(up, dv)));
+            // The surface normal at the centroid: leaning by du / r and dv / r.
+            let at_ring = normalize(add(
+                pose.normal,
+                add(
+                    scale(pose.x_axis, du / r_across_mm),
+                    scale(up, dv / r_up_mm),
+                ),
+            ))
+            .unwrap();
+            let carried = carried_to_centre(at_ring, ring, centre, pose, p);
+            assert!(
+                dot(carried, pose.normal) > 1.0 - 1e-6,
+                "{du} {dv}: {carried:?}"
+            );
+            // No curvature: as it was.
+            let flat = SkinPrior {
+                turn_across_rad_per_mm: 0.0,
+                turn_up_rad_per_mm: 0.0,
+                ..p
+            };
+            let same = carried_to_centre(at_ring, ring, centre, pose, flat);
+            assert!(dot(same, at_ring) > 1.0 - 1e-6, "{du} {dv}: {same:?}");
+        }
+        // A ring centred on the centre: as it was.
+        let same = carried_to_centre(pose.normal, centre, centre, pose, p);
+        assert!(dot(same, pose.normal) > 1.0 - 1e-6, "{same:?}");
     }
 }
