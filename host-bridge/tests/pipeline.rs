@@ -809,7 +809,7 @@ fn a_mask_mostly_on_the_background_still_gets_the_skin_near_the_mouth() {
 /// view gains (flagged `skin_facing`), or the lips' and that normal blended with the state's
 /// weight, after it is carried from the ring's centroid to the centre unless the estimate is
 /// flagged `occluder` or `background` (`robust::skin_check`'s priors: closed 3°, gains 1 /
-/// 0.99, 0.3° per mm across and weight 0.9, half-open 2.5°, 1 / 0.97, 0.3° and 0.1° per mm and
+/// 0.99, 0.3° per mm across and weight 0.9, half-open 2.5°, 0.98 / 0.97, 0.3° and 0.1° per mm and
 /// 0.85, open 2°, 0.93 / 0.95, none and 0.8; behind an occluder closed 0.8, half-open 0.7,
 /// open 0.5), or, without a skin plane near the centre or with a disagreeing ring that a spoon lies in, the
 /// lips' own, bit for bit; in the paper mode the ring changes nothing at all.
@@ -851,8 +851,8 @@ fn the_skin_ring_changes_only_the_facing() {
                     let (tilt_deg, weight, gains, turn_deg_per_mm) = match (lips.state, occluded) {
                         (MouthState::Closed, false) => (3.0, 0.9, (1.0, 0.99), (0.3, 0.0)),
                         (MouthState::Closed, true) => (3.0, 0.8, (1.0, 0.99), (0.3, 0.0)),
-                        (MouthState::HalfOpen, false) => (2.5, 0.85, (1.0, 0.97), (0.3, 0.1)),
-                        (MouthState::HalfOpen, true) => (2.5, 0.7, (1.0, 0.97), (0.3, 0.1)),
+                        (MouthState::HalfOpen, false) => (2.5, 0.85, (0.98, 0.97), (0.3, 0.1)),
+                        (MouthState::HalfOpen, true) => (2.5, 0.7, (0.98, 0.97), (0.3, 0.1)),
                         (MouthState::Open, false) => (2.0, 0.8, (0.93, 0.95), (0.0, 0.0)),
                         (MouthState::Open, true) => (2.0, 0.5, (0.93, 0.95), (0.0, 0.0)),
                     };
@@ -1169,7 +1169,7 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
 /// included), on the clean regression scenes (seed 7, 12 per state): the mean angle error may
 /// not exceed (closed, half-open, open) degrees. Measured: at the end of the thirteenth session
 /// 1.05 / 0.95 / 0.98; with the fourteenth session's corner axis, view gains and the skin
-/// normal carried to the centre 0.87 / 0.83 / 0.67.
+/// normal carried to the centre 0.87 / 0.79 / 0.67.
 const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 1.0),
     (SynthState::HalfOpen, 0.9),

@@ -155,7 +155,9 @@ struct SkinPrior {
 /// are too big or too small more than it gains); half-open 0 / 0 0.988 / 1.542 / 2.167,
 /// **0.3° / 0.1°** 0.902 / 1.457 / 2.167, 0.2° / 0.2° 0.886 / 1.466, 0.4° / 0.1° 0.932 /
 /// 1.484; open 0 / 0 0.874 / 1.261 / 1.706, 0.2° / 0 0.884 / 1.260, 0 / 0.1° 0.868 / 1.249
-/// (not kept: 0.006°). Carried in the disagreement check too, closed behind a spoon went
+/// (not kept: 0.006°). With the carry, the half-open gain across went 1 -> **0.98** (0.902 /
+/// 1.457 / 2.167 -> 0.856 / 1.415 / 2.159; 0.97: 0.870 / 1.414; 1.02: 1.016 / 1.545; closed
+/// 0.98: 1.075 / 1.990 / 2.995, not kept). Carried in the disagreement check too, closed behind a spoon went
 /// 3.06 -> 3.28 (its 35 estimates without the `occluder` flag all take the skin's facing:
 /// the lips disagree with it, and their centre is not to be trusted either).
 const fn prior(state: MouthState) -> SkinPrior {
@@ -178,7 +180,7 @@ const fn prior(state: MouthState) -> SkinPrior {
             tilt_sin: 0.043_619_39,
             weight: 0.85,
             weight_occluded: 0.7,
-            view_gain_across: 1.0,
+            view_gain_across: 0.98,
             view_gain_up: 0.97,
             // 0.3° and 0.1° per mm.
             turn_across_rad_per_mm: 5.235_988e-3,
