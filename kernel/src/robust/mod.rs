@@ -424,13 +424,16 @@ fn contour_plane(
     })
 }
 
-/// The bowl of [`contour_plane`]'s model along the curve's major axis: `κ e1²`, `e1` in units
-/// of `scale_mm` (`κ` is 0 when the plane was fitted without the bowl terms).
+/// The bowl of [`contour_plane`]'s model along the axis it was fitted on (the curve's major
+/// axis): `κ e1² + μ e1 e2`, `e1` and `e2` in units of `scale_mm` (both 0 when the plane was
+/// fitted without the bowl terms).
 #[derive(Debug, Clone, Copy)]
 struct Bowl {
+    /// The `κ e1²` term's coefficient, mm.
     kappa: f32,
     /// The `μ e1 e2` term's coefficient, mm.
     mu: f32,
+    /// The contour's RMS distance from its centre, mm (the unit of `e1` and `e2`).
     scale_mm: f32,
 }
 
@@ -1394,6 +1397,21 @@ fn outer_border(
 mod tests {
     use super::*;
 
+    /// A contour traced in every bin, bin `k`'s point `point(t)` at the bin's angle
+    /// `t = 2π k / BINS`.
+    fn whole_contour(point: impl Fn(f32) -> [f32; 3]) -> Contour {
+        let mut contour = Contour {
+            points: [[0.0; 3]; BINS],
+            traced: [true; BINS],
+            occluded: 0,
+            edge_offset_mm: 0.0,
+        };
+        for (k, p) in contour.points.iter_mut().enumerate() {
+            *p = point(k as f32 * core::f32::consts::TAU / BINS as f32);
+        }
+        contour
+    }
+
     /// `κ e1²` averaged by arc length: on a circle of radius `r` the mean of `cos² t` is 1/2;
     /// on a needle-thin ellipse the arc length goes with `|sin t|` and the mean is 1/3.
     #[test]
@@ -1443,17 +1461,10 @@ mod tests {
         };
         // m: the arc-length mean of (x/a)² on this ellipse.
         let m = bowl_only.mean_on_ellipse_mm(a_mm, b_mm);
-        let mut contour = Contour {
-            points: [[0.0; 3]; BINS],
-            traced: [true; BINS],
-            occluded: 0,
-            edge_offset_mm: 0.0,
-        };
-        for (k, p) in contour.points.iter_mut().enumerate() {
-            let t = k as f32 * core::f32::consts::TAU / BINS as f32;
+        let mut contour = whole_contour(|t| {
             let (x, y) = (a_mm * libm::cosf(t), b_mm * libm::sinf(t));
-            *p = [x, y, d_mm * (m - (x / a_mm) * (x / a_mm))];
-        }
+            [x, y, d_mm * (m - (x / a_mm) * (x / a_mm))]
+        });
         let plane = contour_plane(&mut contour, [0.0, 0.0], (1.0, 0.0)).expect("a plane");
         // The middle (x = 0) lies d m in front of the mean.
         assert!((plane.w_centre_mm - d_mm * m).abs() < 0.05, "{plane:?}");
@@ -1471,19 +1482,12 @@ mod tests {
         let r_mm = 15.0f32;
         let contour_of = |phi: f32, d_mm: f32| {
             let (sp, cp) = crate::math::sin_cos(phi);
-            let mut contour = Contour {
-                points: [[0.0; 3]; BINS],
-                traced: [true; BINS],
-                occluded: 0,
-                edge_offset_mm: 0.0,
-            };
-            for (k, p) in contour.points.iter_mut().enumerate() {
-                let (s, c) = crate::math::sin_cos(k as f32 * core::f32::consts::TAU / BINS as f32);
+            whole_contour(|t| {
+                let (s, c) = crate::math::sin_cos(t);
                 let (u, v) = (r_mm * c, r_mm * s);
                 let along = (u * cp + v * sp) / r_mm;
-                *p = [u, v, 4.0 + 0.3 * u - 0.2 * v - d_mm * along * along];
-            }
-            contour
+                [u, v, 4.0 + 0.3 * u - 0.2 * v - d_mm * along * along]
+            })
         };
         for phi_deg in [-80.0f32, -35.0, -10.0, 0.0, 20.0, 45.0, 70.0, 90.0] {
             let phi = phi_deg.to_radians();

@@ -264,9 +264,11 @@ fn carried_to_centre(
 /// disagreed, so it is low quality (an estimate scores at most 1).
 const SKIN_SCORE_FACTOR: f32 = 0.45;
 
-/// `e` with the skin plane's normal (turned up by the state's [`SkinPrior`]) when the two
-/// disagree (flag [`QualityFlags::SKIN_FACING`]), else with the two normals blended;
-/// unchanged without a skin plane near the centre's depth (no ring pushed, too few ring
+/// `e` with the skin plane's normal (turned up by the state's [`SkinPrior`] and brought
+/// towards the line of sight by its view gains) when the two disagree (flag
+/// [`QualityFlags::SKIN_FACING`]), else with the two normals blended (the skin's first
+/// carried from the ring's centroid to the centre, unless the estimate is flagged
+/// [`QualityFlags::OCCLUDER`] or [`QualityFlags::BACKGROUND`]); unchanged without a skin plane near the centre's depth (no ring pushed, too few ring
 /// points, a ring that is a strip). The centre, state and model are always the lips'.
 /// Never inlined: its frame (the ring's eigen-decomposition, a copy of the estimate) must not
 /// sit in the caller's while the caller runs the robust analysis.
