@@ -236,26 +236,18 @@ fn towards_view(n: [f32; 3], centre_mm: [f32; 3], x_axis: [f32; 3], p: SkinPrior
 }
 
 /// `n`, the normal of the skin plane through the ring's centroid `ring_mm`, carried to the
-/// mouth centre `centre_mm` over a face of the prior's curvature: turned by
+/// pose's centre over a face of the prior's curvature: turned by
 /// [`SkinPrior::turn_across_rad_per_mm`] per mm that the centroid lies along the pose's corner
 /// axis from the centre (towards the centre's side, as a convex face turns), and by
 /// [`SkinPrior::turn_up_rad_per_mm`] per mm across it (small-angle: the turns are added to `n`
 /// as tangent vectors). `n` itself if that gives no unit vector.
-fn carried_to_centre(
-    n: [f32; 3],
-    ring_mm: [f32; 3],
-    centre_mm: [f32; 3],
-    pose: Pose,
-    p: SkinPrior,
-) -> [f32; 3] {
-    let offset = sub(ring_mm, centre_mm);
-    let up = cross(pose.normal, pose.x_axis);
+fn carried_to_centre(n: [f32; 3], ring_mm: [f32; 3], pose: Pose, p: SkinPrior) -> [f32; 3] {
+    // x: the corner axis, y: up the mouth (normal x corner axis), origin: the centre.
+    let f = pose.frame();
+    let offset = sub(ring_mm, f.origin_mm);
     let turn = add(
-        scale(
-            pose.x_axis,
-            p.turn_across_rad_per_mm * dot(offset, pose.x_axis),
-        ),
-        scale(up, p.turn_up_rad_per_mm * dot(offset, up)),
+        scale(f.x, p.turn_across_rad_per_mm * dot(offset, f.x)),
+        scale(f.y, p.turn_up_rad_per_mm * dot(offset, f.y)),
     );
     normalize(sub(n, turn)).unwrap_or(n)
 }
@@ -299,7 +291,7 @@ pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
         // Where the lips agree with the skin and nothing flags their centre as doubtful, the
         // skin normal is carried from the ring's centroid to the centre.
         let n = if flags & (QualityFlags::OCCLUDER | QualityFlags::BACKGROUND) == 0 {
-            carried_to_centre(n, skin.plane.point_mm, c, e.pose, p)
+            carried_to_centre(n, skin.plane.point_mm, e.pose, p)
         } else {
             n
         };
@@ -459,7 +451,7 @@ mod tests {
                 ),
             ))
             .unwrap();
-            let carried = carried_to_centre(at_ring, ring, centre, pose, p);
+            let carried = carried_to_centre(at_ring, ring, pose, p);
             assert!(
                 dot(carried, pose.normal) > 1.0 - 1e-6,
                 "{du} {dv}: {carried:?}"
@@ -470,11 +462,11 @@ mod tests {
                 turn_up_rad_per_mm: 0.0,
                 ..p
             };
-            let same = carried_to_centre(at_ring, ring, centre, pose, flat);
+            let same = carried_to_centre(at_ring, ring, pose, flat);
             assert!(dot(same, at_ring) > 1.0 - 1e-6, "{du} {dv}: {same:?}");
         }
         // A ring centred on the centre: as it was.
-        let same = carried_to_centre(pose.normal, centre, centre, pose, p);
+        let same = carried_to_centre(pose.normal, centre, pose, p);
         assert!(dot(same, pose.normal) > 1.0 - 1e-6, "{same:?}");
     }
 }
