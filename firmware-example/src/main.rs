@@ -75,11 +75,11 @@ const fn parse_cells(s: &str) -> usize {
     n
 }
 
-/// The voxel grid as this firmware stores it: one static array, lent to the self-test's and
-/// the bench's estimator, then handed to the hook for good.
+/// The voxel grid as this firmware stores it: one static array, handed to the service (the
+/// hook) for good; the self-test and the bench run on the service's estimator.
 pub type Grid = [Voxel; GRID_CELLS];
 
-/// The estimator the self-test and the bench use, over the borrowed static grid.
+/// The service's estimator, which the self-test and the bench use, over the static grid.
 ///
 /// Storage by reference rather than a static `Estimator<[Voxel; N]>`: the estimator's default
 /// configuration (1 mm voxels) is not all zero bytes, which puts the whole static in `.data`
@@ -134,8 +134,13 @@ fn main() -> ! {
         tim2: board::Tim2Counter::start(dp.TIM2, &dp.RCC),
     };
     let voxels: &'static mut Grid = VOXELS.take();
-    // The checks borrow the grid; only `serve` returns, and gives it to the hook.
-    let passed = boot_checks(&mut *voxels, mode, &counters);
+    // ---- HOOK -------------------------------------------------------------------------------
+    // The kernel's protocol service on the same static grid (see `hook.rs`).
+    let hook = SERVICE.init_with(|| Service::from_storage(voxels, hook::IDENTITY));
+    // -----------------------------------------------------------------------------------------
+    // The checks run on the service's estimator (no second one on the stack: its skin ring's
+    // moments are 836 bytes); only `serve` returns.
+    let passed = boot_checks(hook.estimator_mut(), mode, &counters);
     if !passed {
         // Serve anyway: the host can still talk to a board whose self-test failed, and the
         // defmt log says why.
@@ -143,10 +148,6 @@ fn main() -> ! {
     }
 
     let mut uart = Usart1::new(dp.USART1, &dp.RCC, &dp.GPIOA);
-    // ---- HOOK -------------------------------------------------------------------------------
-    // The kernel's protocol service on the same static grid (see `hook.rs`).
-    let hook = SERVICE.init_with(|| Service::from_storage(voxels, hook::IDENTITY));
-    // -----------------------------------------------------------------------------------------
     defmt::info!(
         "serve: USART1 {=u32} baud, kernel service (protocol {=u16}, board {=str}, {=usize} voxel cells), waiting for the host",
         board::BAUD,
@@ -157,15 +158,13 @@ fn main() -> ! {
     serve(&mut uart, hook, &counters)
 }
 
-/// The self-test on the borrowed grid, then the mode's own work. Returns (the self-test's
-/// verdict) only in `serve` mode; every other mode ends the program here. Never inlined: its
-/// estimator (the skin ring's moments, 480 bytes, sit in it) must be off the stack before
-/// `serve` runs the service's own.
+/// The self-test on the service's estimator, then the mode's own work. Returns (the
+/// self-test's verdict) only in `serve` mode; every other mode ends the program here. Never
+/// inlined: its frame must be off the stack before `serve` runs.
 #[inline(never)]
-fn boot_checks(voxels: &mut Grid, mode: Mode, counters: &measure::Counters) -> bool {
-    let mut estimator: Est<'_> = Estimator::from_storage(voxels);
+fn boot_checks(estimator: &mut Est<'_>, mode: Mode, counters: &measure::Counters) -> bool {
     let t0 = counters.systick.now();
-    let outcome = selftest::run(&mut estimator);
+    let outcome = selftest::run(estimator);
     let ticks = counters.systick.now() - t0;
     let passed = match &outcome {
         Ok(o) => {
@@ -204,7 +203,7 @@ fn boot_checks(voxels: &mut Grid, mode: Mode, counters: &measure::Counters) -> b
         Mode::SelfTest => exit(if passed { Exit::Success } else { Exit::Failure }),
         Mode::Bench(frames) => {
             measure::calibrate(counters);
-            let r = measure::run(&mut estimator, counters, frames);
+            let r = measure::run(estimator, counters, frames);
             defmt::info!("stack: {}", stack::usage());
             if !r.repeatable {
                 defmt::error!(

@@ -701,12 +701,12 @@ fn the_ring_plane_starts_from_its_consensus() {
         assert!(n >= 55, "{perturb:?}: only {n} of 60 have a skin plane");
         // Measured when written (consensus / least squares), behind a spoon: skin plane 4.11 /
         // 4.22, estimate 2.48 / 2.69; clean: skin plane 2.79 / 2.79, estimate 1.149 / 1.146.
+        // Since the posture is turned by the ring's curved slope as well (fifteenth session),
+        // which makes up for much of what the worse plane leaves, behind a spoon the estimate
+        // is 2.23 / 2.26.
         if perturb == Perturb::Spoon {
             assert!(skin[0] < skin[1], "{perturb:?}: skin plane {skin:?}");
-            assert!(
-                estimate[0] < estimate[1] - 0.15,
-                "{perturb:?}: {estimate:?}"
-            );
+            assert!(estimate[0] < estimate[1], "{perturb:?}: {estimate:?}");
         } else {
             assert!(
                 estimate[0] < estimate[1] + 0.05,
@@ -884,8 +884,20 @@ fn the_skin_ring_changes_only_the_facing() {
                         let len = b.iter().map(|x| x * x).sum::<f32>().sqrt();
                         b.map(|x| x / len)
                     };
+                    // Last, the turn by the ring's curved slope, recomputed in f64 from the
+                    // ring's points.
+                    let input = mouthpose::input::Input::Depth {
+                        depth: s.depth.clone(),
+                        mask: s.mask.clone(),
+                        intrinsics: s.intrinsics,
+                    };
+                    let ring = mouthpose::run::skin_points_of(&input, &cfg, Some(DEFAULT_RING));
+                    let origin = est.skin().origin_mm().expect("a ring origin");
+                    let expected =
+                        curve_turned(expected, c, lips.pose.x_axis, &ring, origin, &lips);
+                    // 0.02°: the kernel's slope comes from f32 moments.
                     assert!(
-                        deg(with.pose.normal, expected) < 0.01,
+                        deg(with.pose.normal, expected) < 0.02,
                         "{name}: {:?} against {expected:?}",
                         with.pose.normal
                     );
@@ -902,6 +914,85 @@ fn the_skin_ring_changes_only_the_facing() {
         blended > 18,
         "only {blended} of 36 robust estimates were blended"
     );
+}
+
+/// `n` (the posture at `centre_mm`, corner axis `x_axis`) turned as the robust mode turns it
+/// by the ring's curved slope (`kernel::skin_curve`, `robust::skin_check::curved`),
+/// recomputed in f64: the height field `w = a + b u + c v + d u² + e u v + f v² + g v³` fitted
+/// by least squares to the ring points within 64 mm of `origin` on every axis, in the frame
+/// of `n` and `x_axis`; the normal `z - kx b x - ky (c - c0) y` with the state's gains and
+/// offset; unchanged for a leak, a closed mouth in the clear, too few points or a slope
+/// deviation beyond 0.35.
+fn curve_turned(
+    n: [f32; 3],
+    centre_mm: [f32; 3],
+    x_axis: [f32; 3],
+    ring: &[[f32; 3]],
+    origin: [f32; 3],
+    lips: &Estimate,
+) -> [f32; 3] {
+    let flags = lips.quality.flags;
+    let occluded = flags.has(QualityFlags::OCCLUDER);
+    let (gain, c0) = match (lips.state, occluded) {
+        (MouthState::Closed, false) => ([0.0, 0.0], 0.0671),
+        (MouthState::Closed, true) => ([0.0, 0.25], 0.0671),
+        (MouthState::HalfOpen, _) => ([0.25, 0.25], 0.0425),
+        (MouthState::Open, _) => ([0.25, 0.25], 0.0203),
+    };
+    if flags.has(QualityFlags::BACKGROUND) || gain == [0.0, 0.0] {
+        return n;
+    }
+    let dot = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| a[k] * b[k]).sum::<f64>();
+    let unit = |v: [f64; 3]| v.map(|x| x / dot(v, v).sqrt());
+    let z = unit(n.map(f64::from));
+    let xh = x_axis.map(f64::from);
+    let x = unit(std::array::from_fn(|k| xh[k] - dot(xh, z) * z[k]));
+    let y = [
+        z[1] * x[2] - z[2] * x[1],
+        z[2] * x[0] - z[0] * x[2],
+        z[0] * x[1] - z[1] * x[0],
+    ];
+    let mut a = [[0.0f64; 8]; 7];
+    let mut count = 0;
+    for p in ring {
+        if (0..3).any(|k| (p[k] - origin[k]).abs() > 64.0) {
+            continue;
+        }
+        let d: [f64; 3] = std::array::from_fn(|k| f64::from(p[k]) - f64::from(centre_mm[k]));
+        let (u, v, w) = (dot(d, x), dot(d, y), dot(d, z));
+        let phi = [1.0, u, v, u * u, u * v, v * v, v * v * v];
+        for i in 0..7 {
+            for j in 0..7 {
+                a[i][j] += phi[i] * phi[j];
+            }
+            a[i][7] += phi[i] * w;
+        }
+        count += 1;
+    }
+    if count < 30 {
+        return n;
+    }
+    for col in 0..7 {
+        let piv = (col..7)
+            .max_by(|&p, &q| a[p][col].abs().total_cmp(&a[q][col].abs()))
+            .unwrap_or(col);
+        a.swap(col, piv);
+        let pivot = a[col];
+        for (r, row) in a.iter_mut().enumerate() {
+            if r != col {
+                let k = row[col] / pivot[col];
+                for (x, y) in row.iter_mut().zip(pivot.iter()).skip(col) {
+                    *x -= k * y;
+                }
+            }
+        }
+    }
+    let (b, c) = (a[1][7] / a[1][1], a[2][7] / a[2][2] - c0);
+    if b.abs() > 0.35 || c.abs() > 0.35 {
+        return n;
+    }
+    let m: [f64; 3] = std::array::from_fn(|k| z[k] - gain[0] * b * x[k] - gain[1] * c * y[k]);
+    unit(m).map(|v| v as f32)
 }
 
 /// `n` rotated by `deg` about the part of `axis` normal to it (Rodrigues), the way that moves
@@ -1169,11 +1260,12 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
 /// included), on the clean regression scenes (seed 7, 12 per state): the mean angle error may
 /// not exceed (closed, half-open, open) degrees. Measured: at the end of the thirteenth session
 /// 1.05 / 0.95 / 0.98; with the fourteenth session's corner axis, view gains and the skin
-/// normal carried to the centre 0.87 / 0.79 / 0.67.
+/// normal carried to the centre 0.87 / 0.79 / 0.67; with the fifteenth session's turn by the
+/// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.76 / 0.50.
 const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 1.0),
-    (SynthState::HalfOpen, 0.9),
-    (SynthState::Open, 0.8),
+    (SynthState::HalfOpen, 0.85),
+    (SynthState::Open, 0.6),
 ];
 
 #[test]
@@ -1197,6 +1289,39 @@ fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
         assert!(
             mean <= max_mean_deg,
             "{state:?}: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
+        );
+    }
+}
+
+/// The same guard behind a spoon (seed 7, 12 scenes per state). Measured: before the turn by
+/// the ring's curved slope (fourteenth session) 3.53 / 2.33 / 1.67, with it 3.36 / 2.02 /
+/// 1.37 (`docs/DEVELOPING.md`, fifteenth session).
+const SPOON_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
+    (SynthState::Closed, 3.45),
+    (SynthState::HalfOpen, 2.2),
+    (SynthState::Open, 1.5),
+];
+
+#[test]
+fn the_rings_curved_slope_turns_the_posture_behind_a_spoon_too() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (state, max_mean_deg) in SPOON_GUARDS_WITH_RING_DEG {
+        let cfg = Config {
+            state: StatePolicy::Given(kernel_state(state)),
+            ..Config::default()
+        };
+        let angles: Vec<f32> = scenes(state, Perturb::Spoon, 12)
+            .iter()
+            .enumerate()
+            .map(|(i, s)| match run_fed(s, &cfg, Some(DEFAULT_RING)) {
+                Ok(e) => deg(e.pose.normal, f3(s.truth.normal)),
+                Err(err) => panic!("{state:?} {i}: {err}"),
+            })
+            .collect();
+        let mean = angles.iter().sum::<f32>() / angles.len() as f32;
+        assert!(
+            mean <= max_mean_deg,
+            "{state:?} behind a spoon: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
         );
     }
 }

@@ -24,6 +24,8 @@
 //! - [`pose`]: posture frame, Euler ZYX, `T_mp` (Eq. 11), angle and Euler deviations.
 //! - [`skin`]: the skin ring just outside the mouth mask, as depth-binned plane moments (the
 //!   robust mode checks the lips' facing against it and blends it in).
+//! - [`skin_curve`]: the ring's curved tangent at the mouth centre from its degree-6 moments
+//!   (the robust mode turns its posture by a share of it).
 //! - [`state`]: mouth state, given or classified from the geometry.
 //! - [`estimate`]: the result type.
 //! - `wire`: the serial protocol (COBS + CRC-32 framed postcard messages; `docs/PROTOCOL.md`).
@@ -77,6 +79,7 @@ mod robust;
 #[cfg(feature = "wire")]
 pub mod service;
 pub mod skin;
+pub mod skin_curve;
 pub mod state;
 pub mod voxel;
 #[cfg(feature = "wire")]

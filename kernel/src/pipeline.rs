@@ -18,6 +18,7 @@ use crate::error::{ConfigError, Error};
 use crate::estimate::{Estimate, Mode, PointCounts, Quality, QualityFlags};
 use crate::pose::angle_between_rad;
 use crate::skin::{self, SkinRing};
+use crate::skin_curve::CurveMoments;
 use crate::state::StatePolicy;
 use crate::voxel::{Anchor, Voxel, VoxelGrid};
 use crate::{paper, robust};
@@ -50,11 +51,13 @@ impl Default for Config {
 }
 
 /// The streaming estimator over voxel storage `S` (`[Voxel; N]` on a device: `N * 20` bytes),
-/// plus the skin ring's moments ([`crate::skin`], 480 bytes more).
+/// plus the skin ring's plane moments ([`crate::skin`], 480 bytes more) and its moments of
+/// degree 6 ([`crate::skin_curve`], 356 bytes more).
 #[derive(Debug, Clone)]
 pub struct Estimator<S> {
     grid: VoxelGrid<S>,
     skin: SkinRing,
+    curve: CurveMoments,
     config: Config,
     input: u32,
 }
@@ -65,6 +68,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
         Estimator {
             grid: VoxelGrid::from_storage(storage),
             skin: SkinRing::new(),
+            curve: CurveMoments::new(),
             config: Config::default(),
             input: 0,
         }
@@ -76,6 +80,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             .reset(config.voxel_mm, config.anchor)
             .map_err(Error::InvalidConfig)?;
         self.skin.reset();
+        self.curve = CurveMoments::new();
         self.config = *config;
         self.input = 0;
         Ok(())
@@ -162,6 +167,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
             }
         }
         self.skin.set_origin(origin);
+        self.curve.reset(origin);
     }
 
     /// Adds a run of skin-ring pixels `u_start..u_start + depth.len()` on `row`: pixels just
@@ -178,9 +184,12 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
     ) -> Result<(), Error> {
         intrinsics.validate().map_err(Error::InvalidConfig)?;
         self.place_skin();
-        let skin = &mut self.skin;
-        camera::deproject_run(intrinsics, row, u_start, depth, |p| skin.push(p))
-            .map_err(Error::InvalidConfig)?;
+        let (skin, curve) = (&mut self.skin, &mut self.curve);
+        camera::deproject_run(intrinsics, row, u_start, depth, |p| {
+            skin.push(p);
+            curve.push(p);
+        })
+        .map_err(Error::InvalidConfig)?;
         Ok(())
     }
 
@@ -225,7 +234,7 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Estimator<S> {
                     &self.skin,
                     contour_sink,
                 )
-                .map(|e| robust::skin_check::apply(e, &self.skin))
+                .map(|e| robust::skin_check::apply(e, &self.skin, &self.curve))
             }
             Mode::Paper => paper::estimate(cells, self.config.state, counts),
         };
@@ -254,6 +263,7 @@ impl<const N: usize> Estimator<[Voxel; N]> {
         Estimator {
             grid: VoxelGrid::new(),
             skin: SkinRing::new(),
+            curve: CurveMoments::new(),
             config: DEFAULT_CONFIG,
             input: 0,
         }

@@ -220,6 +220,13 @@ impl<S: AsRef<[Voxel]> + AsMut<[Voxel]>> Service<S> {
     pub fn estimator(&self) -> &Estimator<S> {
         &self.core.estimator
     }
+
+    /// The estimator, to run frames of one's own on it between the host's (a firmware's
+    /// self-test at boot, which then needs no estimator of its own on the stack). Every frame
+    /// starts with [`Estimator::begin`], so nothing carries over into the host's next frame.
+    pub fn estimator_mut(&mut self) -> &mut Estimator<S> {
+        &mut self.core.estimator
+    }
 }
 
 fn link_fault_reply(error: WireError) -> DeviceMsg<'static> {

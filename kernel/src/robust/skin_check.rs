@@ -44,6 +44,17 @@
 //! the plane averages a band, and the offset is measured from the estimated centre. Open
 //! mouths, whose rings lie evenly round the mask (90 % within 1.6 mm), gain nothing from it.
 //!
+//! What each face leans beyond the prior's average is left, and it is most of the up-down
+//! scatter. After the check and the blend, the posture is turned by a share of the ring's
+//! *curved* slope at the centre ([`curved`]): a cubic height field fitted to the ring in the
+//! pose's own frame (`crate::skin_curve`, from the ring's moments of degree 6) has a slope
+//! at the centre that follows that face's own lean (fifteenth session: r = -0.62 against the
+//! up-down error of clean open mouths; the ring plane's slope, -0.21). A quarter of its
+//! deviation from the average slope ([`SkinPrior::curve_gain`], [`SkinPrior::curve_slope_up`])
+//! helps every state and condition; closed mouths gain only behind an occluder, and a leaking
+//! mask's ring (flag [`QualityFlags::BACKGROUND`]) follows its strip, so it is not used there.
+//! The gains and the mean slope are the generator's face model again.
+//!
 //! A disagreeing ring does not overrule lips that have nothing against them but a spoon near
 //! by, unless the ring is a clean surface: a spoon near the lips lies in the ring too, and
 //! pulls its plane 8-14° off. (The host leaves out the ring pixels more than 4 mm from the
@@ -68,6 +79,7 @@ use crate::estimate::{Estimate, QualityFlags};
 use crate::geom::{add, cross, dot, normalize, scale, sub, towards_camera};
 use crate::pose::Pose;
 use crate::skin::SkinRing;
+use crate::skin_curve::CurveMoments;
 use crate::state::MouthState;
 
 /// Disagreement between the lips' normal and the skin plane's beyond which the skin's is
@@ -110,6 +122,15 @@ struct SkinPrior {
     turn_across_rad_per_mm: f32,
     /// ... and across the corner axis (up-down).
     turn_up_rad_per_mm: f32,
+    /// Share of the ring's curved slope at the centre ([`curved`]) by which the posture is
+    /// turned, along the corner axis and across it.
+    curve_gain: [f32; 2],
+    /// ... where the estimate is flagged [`QualityFlags::OCCLUDER`].
+    curve_gain_occluded: [f32; 2],
+    /// The up-down slope the ring's curve has at the centre on average once the tilt and the
+    /// blend have been applied (the generator's faces: the lean the prior leaves),
+    /// dimensionless (`dw/dv`).
+    curve_slope_up: f32,
 }
 
 /// The skin prior of each state, chosen together on the 1,440 development scenes of
@@ -160,6 +181,15 @@ struct SkinPrior {
 /// 0.98: 1.075 / 1.990 / 2.995, not kept). Carried in the disagreement check too, closed behind a spoon went
 /// 3.06 -> 3.28 (its 35 estimates without the `occluder` flag all take the skin's facing:
 /// the lips disagree with it, and their centre is not to be trusted either).
+///
+/// The curve's gains and mean slope (fifteenth session, `scripts/diag/ring_quadric.py
+/// MODEL=cubic`, chosen on the 1,350 development scenes only; the mean slope is the median
+/// over their clean scenes): closed 0 / 0 in the clear (a quarter cost clean closed mouths
+/// 0.01-0.03°), 0 / 0.25 behind an occluder; half-open and open 0.25 / 0.25. Then measured
+/// by `mouthpose eval` on the held-out and seven fresh sets (1,800 scenes), mean degrees
+/// before -> after: clean 1.041 / 0.867 / 0.853 -> 1.041 / 0.760 / 0.701, poor segmentation
+/// 2.130 / 1.572 / 1.252 -> 2.130 / 1.453 / 1.103, spoon 3.391 / 2.037 / 1.732 -> 3.156 /
+/// 1.654 / 1.514.
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
@@ -173,6 +203,9 @@ const fn prior(state: MouthState) -> SkinPrior {
             // 0.3° per mm.
             turn_across_rad_per_mm: 5.235_988e-3,
             turn_up_rad_per_mm: 0.0,
+            curve_gain: [0.0, 0.0],
+            curve_gain_occluded: [0.0, 0.25],
+            curve_slope_up: 0.0671,
         },
         // 2.5°.
         MouthState::HalfOpen => SkinPrior {
@@ -185,6 +218,9 @@ const fn prior(state: MouthState) -> SkinPrior {
             // 0.3° and 0.1° per mm.
             turn_across_rad_per_mm: 5.235_988e-3,
             turn_up_rad_per_mm: 1.745_329e-3,
+            curve_gain: [0.25, 0.25],
+            curve_gain_occluded: [0.25, 0.25],
+            curve_slope_up: 0.0425,
         },
         // 2.0°.
         MouthState::Open => SkinPrior {
@@ -196,6 +232,9 @@ const fn prior(state: MouthState) -> SkinPrior {
             view_gain_up: 0.95,
             turn_across_rad_per_mm: 0.0,
             turn_up_rad_per_mm: 0.0,
+            curve_gain: [0.25, 0.25],
+            curve_gain_occluded: [0.25, 0.25],
+            curve_slope_up: 0.0203,
         },
     }
 }
@@ -262,10 +301,62 @@ const SKIN_SCORE_FACTOR: f32 = 0.45;
 /// carried from the ring's centroid to the centre, unless the estimate is flagged
 /// [`QualityFlags::OCCLUDER`] or [`QualityFlags::BACKGROUND`]); unchanged without a skin plane near the centre's depth (no ring pushed, too few ring
 /// points, a ring that is a strip). The centre, state and model are always the lips'.
+/// Then the posture is turned by the ring's curved slope at the centre ([`curved`]).
 /// Never inlined: its frame (the ring's eigen-decomposition, a copy of the estimate) must not
 /// sit in the caller's while the caller runs the robust analysis.
 #[inline(never)]
-pub(crate) fn apply(mut e: Estimate, ring: &SkinRing) -> Estimate {
+pub(crate) fn apply(e: Estimate, ring: &SkinRing, curve: &CurveMoments) -> Estimate {
+    curved(checked(e, ring), curve)
+}
+
+/// Largest slope deviation [`curved`] acts on (about 19°): beyond it the ring's curve is not
+/// a face's (it is not reached on the development sets' rings).
+const MAX_CURVE_SLOPE: f32 = 0.35;
+
+/// `e` turned by the ring's curved slope at its centre: the cubic height field that the ring
+/// fits in the pose's frame ([`CurveMoments::slope_at`]) has the slope `(b, c)` there, and the
+/// normal becomes `z - kx b x - ky (c - c0) y`, normalised, with the state's
+/// [`SkinPrior::curve_gain`] `(kx, ky)` (or [`SkinPrior::curve_gain_occluded`]) and
+/// [`SkinPrior::curve_slope_up`] `c0`. Unchanged where the estimate is flagged
+/// [`QualityFlags::BACKGROUND`] (a leaking mask's ring follows its strip), the ring gives no
+/// slope, or a slope deviates by more than [`MAX_CURVE_SLOPE`].
+/// Never inlined: the moments' normal equations (`skin_curve`) need not stack on top of the
+/// check's frame.
+#[inline(never)]
+fn curved(mut e: Estimate, curve: &CurveMoments) -> Estimate {
+    let flags = e.quality.flags.0;
+    if flags & QualityFlags::BACKGROUND != 0 {
+        return e;
+    }
+    let p = prior(e.state);
+    let [kx, ky] = if flags & QualityFlags::OCCLUDER != 0 {
+        p.curve_gain_occluded
+    } else {
+        p.curve_gain
+    };
+    if kx == 0.0 && ky == 0.0 {
+        return e;
+    }
+    let f = e.pose.frame();
+    let Some([b, c]) = curve.slope_at(&f) else {
+        return e;
+    };
+    let up = c - p.curve_slope_up;
+    // `!(x <= M)` also catches NaN.
+    if !(libm::fabsf(b) <= MAX_CURVE_SLOPE && libm::fabsf(up) <= MAX_CURVE_SLOPE) {
+        return e;
+    }
+    let n = sub(f.z, add(scale(f.x, kx * b), scale(f.y, ky * up)));
+    if let Some(pose) = normalize(n).and_then(|n| Pose::new(f.origin_mm, n, f.x)) {
+        e.pose = pose;
+    }
+    trace_normal!("curved", e.pose.normal);
+    e
+}
+
+/// [`apply`]: the skin check and the blend.
+#[inline(always)]
+fn checked(mut e: Estimate, ring: &SkinRing) -> Estimate {
     let c = e.pose.centre_mm;
     trace_normal!("lips", e.pose.normal);
     trace_normal!("x_axis", e.pose.x_axis);
@@ -468,5 +559,115 @@ mod tests {
         // A ring centred on the centre: as it was.
         let same = carried_to_centre(pose.normal, centre, pose, p);
         assert!(dot(same, pose.normal) > 1.0 - 1e-6, "{same:?}");
+    }
+
+    /// An estimate of `state` at (0, 10, 300) mm facing the camera, x along the camera's x,
+    /// flagged `flags`.
+    fn facing_camera(state: MouthState, flags: u16) -> Estimate {
+        use crate::estimate::{Mode, Model, PointCounts, Quality, SpatialConic};
+        use crate::fit::quadric::FitMetrics;
+        use crate::geom::Frame;
+        use crate::state::{StateEvidence, StateSource};
+        let frame = Frame {
+            origin_mm: [0.0, 10.0, 300.0],
+            x: [1.0, 0.0, 0.0],
+            y: [0.0, -1.0, 0.0],
+            z: [0.0, 0.0, -1.0],
+        };
+        Estimate {
+            state,
+            state_source: StateSource::Given,
+            evidence: StateEvidence {
+                opening_width_mm: 20.0,
+                opening_height_mm: 20.0,
+                aspect: 1.0,
+                cavity_fraction: 0.3,
+            },
+            mode: Mode::Robust,
+            pose: Pose {
+                centre_mm: frame.origin_mm,
+                normal: frame.z,
+                x_axis: frame.x,
+            },
+            model: Model::Circle(SpatialConic {
+                frame,
+                semi_major_mm: 10.0,
+                semi_minor_mm: 10.0,
+            }),
+            fit: FitMetrics {
+                rmse_mm: 0.2,
+                mae_mm: 0.2,
+                r2: 1.0,
+                count: 100,
+            },
+            points: PointCounts {
+                input: 2000,
+                valid: 2000,
+                voxels: 900,
+                surface: 600,
+                inliers: 100,
+            },
+            quality: Quality {
+                score: 1.0,
+                arc_coverage: 1.0,
+                flags: QualityFlags(flags),
+            },
+        }
+    }
+
+    /// The moments of a ring 20-35 mm round `e`'s centre on the surface
+    /// `w = b u + c v + 0.004 u² + 0.006 v²` of `e`'s pose frame.
+    fn ring_sloped(e: &Estimate, b: f32, c: f32) -> CurveMoments {
+        let f = e.pose.frame();
+        let mut m = CurveMoments::new();
+        m.reset(f.to_camera([3.0, -2.0, -4.0]));
+        for i in 0..800 {
+            let phi = i as f32 * 0.047;
+            let r = 20.0 + 15.0 * (i % 5) as f32 / 4.0;
+            let (u, v) = (r * libm::cosf(phi), 0.6 * r * libm::sinf(phi));
+            let w = b * u + c * v + 0.004 * u * u + 0.006 * v * v;
+            m.push(f.to_camera([u, v, w]));
+        }
+        m
+    }
+
+    #[test]
+    fn the_posture_is_turned_by_a_share_of_the_rings_curved_slope() {
+        let e = facing_camera(MouthState::Open, 0);
+        let p = prior(MouthState::Open);
+        let (b, c) = (0.1, p.curve_slope_up + 0.08);
+        let turned = curved(e, &ring_sloped(&e, b, c));
+        let f = e.pose.frame();
+        let [kx, ky] = p.curve_gain;
+        let want = normalize(sub(f.z, add(scale(f.x, kx * 0.1), scale(f.y, ky * 0.08)))).unwrap();
+        let off = libm::acosf(dot(turned.pose.normal, want).min(1.0)).to_degrees();
+        assert!(off < 0.01, "{off}° from {want:?}: {:?}", turned.pose.normal);
+        // It did turn: by atan(0.25 * |(0.1, 0.08)|), about 1.8°.
+        let by = libm::acosf(dot(turned.pose.normal, f.z).min(1.0)).to_degrees();
+        assert!((by - 1.83).abs() < 0.02, "{by}°");
+        assert_eq!(turned.pose.centre_mm, e.pose.centre_mm);
+    }
+
+    #[test]
+    fn a_leak_or_a_closed_mouth_in_the_clear_is_not_turned_by_the_curve() {
+        for (state, flags, turned) in [
+            (MouthState::Open, QualityFlags::BACKGROUND, false),
+            (
+                MouthState::HalfOpen,
+                QualityFlags::BACKGROUND | QualityFlags::OCCLUDER,
+                false,
+            ),
+            (MouthState::Closed, 0, false),
+            (MouthState::Closed, QualityFlags::OCCLUDER, true),
+            (MouthState::HalfOpen, QualityFlags::OCCLUDER, true),
+        ] {
+            let e = facing_camera(state, flags);
+            let ring = ring_sloped(&e, 0.1, prior(state).curve_slope_up + 0.08);
+            let moved = curved(e, &ring).pose.normal != e.pose.normal;
+            assert_eq!(moved, turned, "{state:?} flags {flags:#x}");
+        }
+        // No ring: no turn.
+        let e = facing_camera(MouthState::Open, 0);
+        assert_eq!(curved(e, &CurveMoments::new()).pose, e.pose);
     }
 }
