@@ -136,7 +136,7 @@ fn main() -> ! {
     let voxels: &'static mut Grid = VOXELS.take();
     // ---- HOOK -------------------------------------------------------------------------------
     // The kernel's protocol service on the same static grid (see `hook.rs`).
-    let hook = SERVICE.init_with(|| Service::from_storage(voxels, hook::IDENTITY));
+    let hook = start_service(voxels);
     // -----------------------------------------------------------------------------------------
     // The checks run on the service's estimator (no second one on the stack: its skin ring's
     // moments are 836 bytes); only `serve` returns.
@@ -156,6 +156,13 @@ fn main() -> ! {
         GRID_CELLS
     );
     serve(&mut uart, hook, &counters)
+}
+
+/// The protocol service, built in place in its static. Never inlined: building it takes an
+/// 808-byte frame, which would otherwise stay in `main`'s, under `serve`, for good.
+#[inline(never)]
+fn start_service(voxels: &'static mut Grid) -> &'static mut Service<&'static mut Grid> {
+    SERVICE.init_with(|| Service::from_storage(voxels, hook::IDENTITY))
 }
 
 /// The self-test on the service's estimator, then the mode's own work. Returns (the

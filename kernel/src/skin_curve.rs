@@ -23,7 +23,7 @@
 //! ring's own origin) and scaled by [`SCALE_MM`], so that the sums of sixth powers of a few
 //! thousand points stay O(10⁴) in `f32`; points beyond [`REACH_MM`] of the origin on any axis
 //! (background, a leak's strip) are counted and left out, since one of them would swamp the
-//! sixth powers. The solve is a Cholesky factorisation whose pivots must stay above
+//! sixth powers. The solve is a Gaussian elimination whose pivots must stay above
 //! [`MIN_PIVOT`] of their diagonal, else there is no slope (a ring on one side of the centre,
 //! a strip). Checked in numpy on 2,870 estimates: within 0.00014° of a direct `f64` fit
 //! (median), 0.21° at worst.
@@ -31,8 +31,9 @@
 //! # Memory and time
 //! [`MONOMIALS`] `f32` sums, the origin and two counts: 356 bytes. Per pushed point: 18
 //! multiplications for the powers, then 168 multiplications and 84 additions. Per
-//! [`CurveMoments::slope_at`]: 35 expansions of at most six linear forms over 84 coefficients
-//! and a 7 x 7 Cholesky solve; no iteration.
+//! [`CurveMoments::slope_at`]: 35 sums, each a product of at most six linear forms expanded
+//! term by term (at most 4⁶ terms, about 1 M instructions per frame on the M4F in all), and
+//! a 7 x 7 elimination in place; no iteration, a few hundred bytes of stack.
 
 use crate::geom::{dot, is_finite3, Frame};
 
@@ -47,7 +48,7 @@ pub const SCALE_MM: f32 = 32.0;
 pub const REACH_MM: f32 = 64.0;
 /// Fewest points a slope is fitted to (7 unknowns).
 pub const MIN_POINTS: u32 = 30;
-/// Smallest Cholesky pivot, relative to its diagonal entry.
+/// Smallest elimination pivot, relative to its diagonal entry.
 pub const MIN_PIVOT: f32 = 1.0e-6;
 
 /// Unknowns of the height field: 1, u, v, u², u v, v², v³.
@@ -195,8 +196,8 @@ impl CurveMoments {
             }
             h[i] = self.sum_of(&uvw, [pi, qi, 1]);
         }
-        let x = solve_spd(&g, &h)?;
-        (x[1].is_finite() && x[2].is_finite()).then_some([x[1], x[2]])
+        solve_spd(&mut g, &mut h)?;
+        (h[1].is_finite() && h[2].is_finite()).then_some([h[1], h[2]])
     }
 
     /// Sum over the points of `u^p v^q w^r` for `powers` `[p, q, r]` (`p + q + r` at most
@@ -232,41 +233,42 @@ impl CurveMoments {
     }
 }
 
-/// Solves `g x = h` for a symmetric positive definite `g` given by its lower triangle
-/// (Gaussian elimination without pivoting, which such a matrix does not need); `None` when a
-/// pivot falls below [`MIN_PIVOT`] of its diagonal entry (the matrix is not positive definite
-/// enough: a ring that does not go round the centre).
+/// Solves `g x = h` in place for a symmetric positive definite `g` given by its lower
+/// triangle (Gaussian elimination without pivoting, which such a matrix does not need): `h`
+/// becomes `x`. `None` when a pivot falls below [`MIN_PIVOT`] of its diagonal entry (the
+/// matrix is not positive definite enough: a ring that does not go round the centre). In
+/// place, so that no copy of the system sits on the stack.
 #[inline(never)]
-fn solve_spd(g: &[[f32; TERMS]; TERMS], h: &[f32; TERMS]) -> Option<[f32; TERMS]> {
-    let mut a = [[0.0f32; TERMS + 1]; TERMS];
+fn solve_spd(g: &mut [[f32; TERMS]; TERMS], h: &mut [f32; TERMS]) -> Option<()> {
+    let mut diagonal = [0.0f32; TERMS];
     for i in 0..TERMS {
-        for j in 0..TERMS {
-            a[i][j] = if j <= i { g[i][j] } else { g[j][i] };
+        diagonal[i] = g[i][i];
+        for j in i + 1..TERMS {
+            g[i][j] = g[j][i];
         }
-        a[i][TERMS] = h[i];
     }
     for c in 0..TERMS {
-        let pivot = a[c][c];
-        if !(pivot > MIN_PIVOT * g[c][c]) {
+        let pivot = g[c][c];
+        if !(pivot > MIN_PIVOT * diagonal[c]) {
             return None;
         }
-        let row = a[c];
-        for r in a.iter_mut().skip(c + 1) {
-            let k = r[c] / pivot;
-            for (x, y) in r.iter_mut().zip(row.iter()).skip(c) {
+        let (row, hc) = (g[c], h[c]);
+        for r in c + 1..TERMS {
+            let k = g[r][c] / pivot;
+            for (x, y) in g[r].iter_mut().zip(row.iter()).skip(c) {
                 *x -= k * y;
             }
+            h[r] -= k * hc;
         }
     }
-    let mut x = [0.0f32; TERMS];
     for i in (0..TERMS).rev() {
-        let mut s = a[i][TERMS];
+        let mut s = h[i];
         for k in i + 1..TERMS {
-            s -= a[i][k] * x[k];
+            s -= g[i][k] * h[k];
         }
-        x[i] = s / a[i][i];
+        h[i] = s / g[i][i];
     }
-    Some(x)
+    Some(())
 }
 
 #[cfg(test)]
