@@ -1268,29 +1268,34 @@ const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Open, 0.6),
 ];
 
-#[test]
-fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
+/// Checks each state's mean angle error of the robust mode with its skin ring, on the 12
+/// regression scenes of `perturb` (seed 7), against `guards`.
+fn guard_with_ring(perturb: Perturb, guards: [(SynthState, f32); 3]) {
     use mouthpose::skin_ring::DEFAULT_RING;
-    for (state, max_mean_deg) in CLEAN_GUARDS_WITH_RING_DEG {
+    for (state, max_mean_deg) in guards {
         let cfg = Config {
             state: StatePolicy::Given(kernel_state(state)),
             ..Config::default()
         };
-        let angles: Vec<f32> = scenes(state, Perturb::None, 12)
+        let angles: Vec<f32> = scenes(state, perturb, 12)
             .iter()
             .enumerate()
-            .map(|(i, s)| {
-                let e = run_fed(s, &cfg, Some(DEFAULT_RING))
-                    .unwrap_or_else(|err| panic!("{state:?} {i}: {err}"));
-                deg(e.pose.normal, f3(s.truth.normal))
+            .map(|(i, s)| match run_fed(s, &cfg, Some(DEFAULT_RING)) {
+                Ok(e) => deg(e.pose.normal, f3(s.truth.normal)),
+                Err(err) => panic!("{state:?} {perturb:?} {i}: {err}"),
             })
             .collect();
         let mean = angles.iter().sum::<f32>() / angles.len() as f32;
         assert!(
             mean <= max_mean_deg,
-            "{state:?}: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
+            "{state:?} {perturb:?}: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
         );
     }
+}
+
+#[test]
+fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
+    guard_with_ring(Perturb::None, CLEAN_GUARDS_WITH_RING_DEG);
 }
 
 /// The same guard behind a spoon (seed 7, 12 scenes per state). Measured: before the turn by
@@ -1304,24 +1309,5 @@ const SPOON_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
 
 #[test]
 fn the_rings_curved_slope_turns_the_posture_behind_a_spoon_too() {
-    use mouthpose::skin_ring::DEFAULT_RING;
-    for (state, max_mean_deg) in SPOON_GUARDS_WITH_RING_DEG {
-        let cfg = Config {
-            state: StatePolicy::Given(kernel_state(state)),
-            ..Config::default()
-        };
-        let angles: Vec<f32> = scenes(state, Perturb::Spoon, 12)
-            .iter()
-            .enumerate()
-            .map(|(i, s)| match run_fed(s, &cfg, Some(DEFAULT_RING)) {
-                Ok(e) => deg(e.pose.normal, f3(s.truth.normal)),
-                Err(err) => panic!("{state:?} {i}: {err}"),
-            })
-            .collect();
-        let mean = angles.iter().sum::<f32>() / angles.len() as f32;
-        assert!(
-            mean <= max_mean_deg,
-            "{state:?} behind a spoon: mean {mean:.2}° > {max_mean_deg}° ({angles:?})"
-        );
-    }
+    guard_with_ring(Perturb::Spoon, SPOON_GUARDS_WITH_RING_DEG);
 }
