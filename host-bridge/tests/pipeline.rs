@@ -703,7 +703,7 @@ fn the_ring_plane_starts_from_its_consensus() {
         // 4.22, estimate 2.48 / 2.69; clean: skin plane 2.79 / 2.79, estimate 1.149 / 1.146.
         // Since the posture is turned by the ring's curved slope as well (fifteenth session),
         // which makes up for much of what the worse plane leaves, behind a spoon the estimate
-        // is 2.23 / 2.26.
+        // is 2.24 / 2.26.
         if perturb == Perturb::Spoon {
             assert!(skin[0] < skin[1], "{perturb:?}: skin plane {skin:?}");
             assert!(estimate[0] < estimate[1], "{perturb:?}: {estimate:?}");
@@ -919,7 +919,8 @@ fn the_skin_ring_changes_only_the_facing() {
 /// `n` (the posture at `centre_mm`, corner axis `x_axis`) turned as the robust mode turns it
 /// by the ring's curved slope (`kernel::skin_curve`, `robust::skin_check::curved`),
 /// recomputed in f64: the height field `w = a + b u + c v + d u² + e u v + f v² + g v³` fitted
-/// by least squares to the ring points within 64 mm of `origin` on every axis, in the frame
+/// by least squares to every `POINT_STRIDE`-th ring point within 64 mm of `origin` on every
+/// axis, in the frame
 /// of `n` and `x_axis`; the normal `z - kx b x - ky (c - c0) y` with the state's gains and
 /// offset; unchanged for a leak, a closed mouth in the clear, too few points or a slope
 /// deviation beyond 0.35.
@@ -954,10 +955,11 @@ fn curve_turned(
     ];
     let mut a = [[0.0f64; 8]; 7];
     let mut count = 0;
-    for p in ring {
-        if (0..3).any(|k| (p[k] - origin[k]).abs() > 64.0) {
-            continue;
-        }
+    let within_reach = ring
+        .iter()
+        .filter(|p| (0..3).all(|k| (p[k] - origin[k]).abs() <= 64.0));
+    let stride = mouthpose_kernel::skin_curve::POINT_STRIDE as usize;
+    for p in within_reach.step_by(stride) {
         let d: [f64; 3] = std::array::from_fn(|k| f64::from(p[k]) - f64::from(centre_mm[k]));
         let (u, v, w) = (dot(d, x), dot(d, y), dot(d, z));
         let phi = [1.0, u, v, u * u, u * v, v * v, v * v * v];
@@ -1261,7 +1263,7 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
 /// not exceed (closed, half-open, open) degrees. Measured: at the end of the thirteenth session
 /// 1.05 / 0.95 / 0.98; with the fourteenth session's corner axis, view gains and the skin
 /// normal carried to the centre 0.87 / 0.79 / 0.67; with the fifteenth session's turn by the
-/// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.76 / 0.50.
+/// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.77 / 0.49.
 const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 1.0),
     (SynthState::HalfOpen, 0.85),
@@ -1299,7 +1301,7 @@ fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
 }
 
 /// The same guard behind a spoon (seed 7, 12 scenes per state). Measured: before the turn by
-/// the ring's curved slope (fourteenth session) 3.53 / 2.33 / 1.67, with it 3.36 / 2.02 /
+/// the ring's curved slope (fourteenth session) 3.53 / 2.33 / 1.67, with it 3.38 / 2.04 /
 /// 1.37 (`docs/DEVELOPING.md`, fifteenth session).
 const SPOON_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 3.45),

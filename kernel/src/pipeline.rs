@@ -52,7 +52,7 @@ impl Default for Config {
 
 /// The streaming estimator over voxel storage `S` (`[Voxel; N]` on a device: `N * 20` bytes),
 /// plus the skin ring's plane moments ([`crate::skin`], 480 bytes more) and its moments of
-/// degree 6 ([`crate::skin_curve`], 356 bytes more).
+/// degree 6 ([`crate::skin_curve`], 364 bytes more).
 #[derive(Debug, Clone)]
 pub struct Estimator<S> {
     grid: VoxelGrid<S>,

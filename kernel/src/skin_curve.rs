@@ -29,8 +29,9 @@
 //! (median), 0.21° at worst.
 //!
 //! # Memory and time
-//! [`MONOMIALS`] `f32` sums, the origin and two counts: 356 bytes. Per pushed point: 18
-//! multiplications for the powers, then 168 multiplications and 84 additions. Per
+//! [`MONOMIALS`] `f32` sums, the origin and three counts: 364 bytes. Per point taken (every
+//! [`POINT_STRIDE`]-th within reach): 18 multiplications for the powers, then 168
+//! multiplications and 84 additions. Per
 //! [`CurveMoments::slope_at`]: 35 sums, each a product of at most six linear forms expanded
 //! term by term (at most 4⁶ terms, about 1 M instructions per frame on the M4F in all), and
 //! a 7 x 7 elimination in place; no iteration, a few hundred bytes of stack.
@@ -46,6 +47,12 @@ pub const SCALE_MM: f32 = 32.0;
 /// Points farther than this from the origin on any axis are left out, mm: the ring round a
 /// 60 mm wide mouth reaches about 40 mm from its centre.
 pub const REACH_MM: f32 = 64.0;
+/// Every this many-th ring point within reach is taken into the moments. The ring has
+/// 1,000-5,000 points for 7 unknowns; on the held-out and eight fresh sets the turn's means
+/// with every point, every second and every third agree within 0.005°
+/// (`scripts/diag/ring_quadric.py`, fifteenth session), and each point costs the M4F about
+/// 1,900 instructions.
+pub const POINT_STRIDE: u32 = 3;
 /// Fewest points a slope is fitted to (7 unknowns).
 pub const MIN_POINTS: u32 = 30;
 /// Smallest elimination pivot, relative to its diagonal entry.
@@ -88,6 +95,7 @@ pub struct CurveMoments {
     origin_mm: Option<[f32; 3]>,
     sums: [f32; MONOMIALS],
     count: u32,
+    within_reach: u32,
     left_out: u32,
 }
 
@@ -104,6 +112,7 @@ impl CurveMoments {
             origin_mm: None,
             sums: [0.0; MONOMIALS],
             count: 0,
+            within_reach: 0,
             left_out: 0,
         }
     }
@@ -122,7 +131,7 @@ impl CurveMoments {
         self.origin_mm
     }
 
-    /// Points accumulated.
+    /// Points accumulated: every [`POINT_STRIDE`]-th of those within reach.
     pub fn count(&self) -> u32 {
         self.count
     }
@@ -147,6 +156,10 @@ impl CurveMoments {
         // `!(x <= R)` also catches NaN.
         if !is_finite3(p_mm) || d.iter().any(|v| !(libm::fabsf(*v) <= REACH_MM)) {
             self.left_out = self.left_out.saturating_add(1);
+            return;
+        }
+        self.within_reach = self.within_reach.saturating_add(1);
+        if (self.within_reach - 1) % POINT_STRIDE != 0 {
             return;
         }
         let mut pow = [[1.0f32; MAX_DEGREE + 1]; 3];
@@ -281,6 +294,11 @@ mod tests {
     }
 
     #[test]
+    fn the_moments_take_the_documented_memory() {
+        assert_eq!(core::mem::size_of::<CurveMoments>(), 364);
+    }
+
+    #[test]
     fn the_moments_are_indexed_as_they_are_listed() {
         assert_eq!(up_to_degree(MAX_DEGREE), MONOMIALS);
         let mut seen = 0;
@@ -360,7 +378,7 @@ mod tests {
         let (_, pts) = ring(&f, 0.0);
         // The moments' origin a few mm off the centre, as the ring's origin is.
         let m = moments_of(&pts, [19.0, -21.0, 304.0]);
-        assert_eq!(m.count(), 1500);
+        assert_eq!(m.count(), 1500 / POINT_STRIDE);
         let s = m.slope_at(&f).expect("a slope");
         assert!(
             (s[0] - 0.05).abs() < 2e-4 && (s[1] + 0.08).abs() < 2e-4,
@@ -412,7 +430,13 @@ mod tests {
             let (local, pts) = ring(&f, 0.8);
             let m = moments_of(&pts, f.to_camera([4.0, -6.0, -3.0]));
             let s = m.slope_at(&f).expect("a slope");
-            let want = direct_slope(&local);
+            // The same points as the moments: every POINT_STRIDE-th.
+            let taken: Vec<[f64; 3]> = local
+                .iter()
+                .step_by(POINT_STRIDE as usize)
+                .copied()
+                .collect();
+            let want = direct_slope(&taken);
             for i in 0..2 {
                 // 1e-4 in slope is 0.006°.
                 assert!(

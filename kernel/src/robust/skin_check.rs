@@ -187,9 +187,9 @@ struct SkinPrior {
 /// over their clean scenes): closed 0 / 0 in the clear (a quarter cost clean closed mouths
 /// 0.01-0.03°), 0 / 0.25 behind an occluder; half-open and open 0.25 / 0.25. Then measured
 /// by `mouthpose eval` on the held-out and seven fresh sets (1,800 scenes), mean degrees
-/// before -> after: clean 1.041 / 0.867 / 0.853 -> 1.041 / 0.760 / 0.701, poor segmentation
-/// 2.130 / 1.572 / 1.252 -> 2.130 / 1.453 / 1.103, spoon 3.391 / 2.037 / 1.732 -> 3.156 /
-/// 1.654 / 1.514.
+/// before -> after: clean 1.041 / 0.867 / 0.853 -> 1.041 / 0.761 / 0.699, poor segmentation
+/// 2.130 / 1.572 / 1.252 -> 2.130 / 1.457 / 1.103, spoon 3.391 / 2.037 / 1.732 -> 3.158 /
+/// 1.656 / 1.509.
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
