@@ -48,10 +48,10 @@ pub const SCALE_MM: f32 = 32.0;
 /// 60 mm wide mouth reaches about 40 mm from its centre.
 pub const REACH_MM: f32 = 64.0;
 /// Every this many-th ring point within reach is taken into the moments. The ring has
-/// 1,000-5,000 points for 7 unknowns; on the held-out and eight fresh sets the turn's means
-/// with every point, every second and every third agree within 0.005°
-/// (`scripts/diag/ring_quadric.py`, fifteenth session), and each point costs the M4F about
-/// 1,900 instructions.
+/// 1,000-5,000 points for 7 unknowns; the turn's means with every point, every second and
+/// every third agree within 0.005° in the prototype (`scripts/diag/ring_quadric.py`) and
+/// every point against every third within 0.008° in the kernel (3,420 scenes of 18 sets,
+/// fifteenth session), and each point taken costs the M4F about 1,900 instructions.
 pub const POINT_STRIDE: u32 = 3;
 /// Fewest points a slope is fitted to (7 unknowns).
 pub const MIN_POINTS: u32 = 30;
