@@ -1,7 +1,8 @@
 """The skin ring's tangent at the mouth centre from a quadric with a separate vertical curvature
-above and below the centre, and what correcting the posture by it would gain. A prototype on
-the host's exported ring, not in the kernel (docs/DEVELOPING.md, "What the fifteenth session
-learned", says why).
+above and below the centre, and what correcting the posture by it would gain: the prototype,
+on the host's exported ring, of what the kernel now does with the cubic model
+(`kernel::skin_curve`, `robust::skin_check::curved`; docs/DEVELOPING.md, "What the fifteenth
+session learned"). Run on a build with that turn, it measures what a further turn would add.
 
 Usage:
   cargo build --release -p mouthpose
