@@ -139,7 +139,7 @@ fn main() -> ! {
     let hook = start_service(voxels);
     // -----------------------------------------------------------------------------------------
     // The checks run on the service's estimator (no second one on the stack: its skin ring's
-    // moments are 836 bytes); only `serve` returns.
+    // moments are 844 bytes); only `serve` returns.
     let passed = boot_checks(hook.estimator_mut(), mode, &counters);
     if !passed {
         // Serve anyway: the host can still talk to a board whose self-test failed, and the
