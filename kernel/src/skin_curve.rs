@@ -63,22 +63,6 @@ const TERMS: usize = 7;
 /// The powers of `u` and `v` in each term.
 const POWERS: [[usize; 2]; TERMS] = [[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2], [0, 3]];
 
-/// Calls `f(i, [a, b, c])` for each monomial `x^a y^b z^c` of degree at most `max_degree`,
-/// by degree, then `a`, then `b` ascending; `i` is its position ([`index`]). The order
-/// [`CurveMoments::push`] accumulates them in.
-#[cfg(test)]
-fn for_each_monomial(max_degree: usize, mut f: impl FnMut(usize, [usize; 3])) {
-    let mut i = 0;
-    for d in 0..=max_degree {
-        for a in 0..=d {
-            for b in 0..=d - a {
-                f(i, [a, b, d - a - b]);
-                i += 1;
-            }
-        }
-    }
-}
-
 /// Position of `x^a y^b z^c` among the moments: by degree, then `a`, then `b` ascending.
 const fn index(a: usize, b: usize, c: usize) -> usize {
     let d = a + b + c;
@@ -291,6 +275,21 @@ mod tests {
     /// Monomials of degree at most `d`.
     const fn up_to_degree(d: usize) -> usize {
         (d + 1) * (d + 2) * (d + 3) / 6
+    }
+
+    /// Calls `f(i, [a, b, c])` for each monomial `x^a y^b z^c` of degree at most `max_degree`,
+    /// by degree, then `a`, then `b` ascending (the order `CurveMoments::push` accumulates them
+    /// in); `i` is its position.
+    fn for_each_monomial(max_degree: usize, mut f: impl FnMut(usize, [usize; 3])) {
+        let mut i = 0;
+        for d in 0..=max_degree {
+            for a in 0..=d {
+                for b in 0..=d - a {
+                    f(i, [a, b, d - a - b]);
+                    i += 1;
+                }
+            }
+        }
     }
 
     #[test]

@@ -320,6 +320,7 @@ const MAX_CURVE_SLOPE: f32 = 0.35;
 /// [`SkinPrior::curve_slope_up`] `c0`. Unchanged where the estimate is flagged
 /// [`QualityFlags::BACKGROUND`] (a leaking mask's ring follows its strip), the ring gives no
 /// slope, or a slope deviates by more than [`MAX_CURVE_SLOPE`].
+///
 /// Never inlined: the moments' normal equations (`skin_curve`) need not stack on top of the
 /// check's frame.
 #[inline(never)]
