@@ -191,9 +191,8 @@ fn a_spoon_larger_than_the_visible_lips_is_not_fitted() {
 /// contour for an ellipse ("no contour found" before). With the state given, the estimate
 /// comes from the lips' outer border and the traced arc, and says it is partial and low
 /// quality (development sets, `docs/DEVELOPING.md`: seed 4242 `half_open_spoon_0000` and seed
-/// 2027 `half_open_spoon_0004` 2.8 and 2.5 deg off when this was written; seed 2027
-/// `half_open_spoon_0002` and `_0016`, where the spoon took the lip surface, 53 deg off), and
-/// one whose mask was eroded into the lips, so that there is no lip outline either (seed 2027
+/// 2027 `half_open_spoon_0004` 2.8 and 2.5 deg off when this was written), and one whose
+/// mask was eroded into the lips, so that there is no lip outline either (seed 2027
 /// `half_open_poor_seg_0010`: the lip surface's normal, 12 deg off).
 #[test]
 fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
@@ -202,36 +201,47 @@ fn a_mostly_hidden_opening_gets_a_partial_low_quality_estimate() {
         ..Config::default()
     };
     for (perturb, seed, index, max_deg) in [
-        (Perturb::Spoon, 4242, 0, Some(6.0)),
-        (Perturb::Spoon, 2027, 4, Some(6.0)),
-        (Perturb::Spoon, 2027, 2, None),
-        (Perturb::Spoon, 2027, 16, None),
+        (Perturb::Spoon, 4242, 0, 6.0),
+        (Perturb::Spoon, 2027, 4, 6.0),
         // An eroded mask: no lip outline either; the lip surface faces (12 deg off).
-        (Perturb::PoorSeg, 2027, 10, Some(20.0)),
+        (Perturb::PoorSeg, 2027, 10, 20.0),
     ] {
         let s = scene(seed, SynthState::HalfOpen, perturb, index);
         let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
         assert_eq!(e.state, MouthState::HalfOpen);
         assert!(matches!(e.model, mouthpose_kernel::Model::Ellipse(_)));
         assert!(e.quality.is_low(), "{seed}/{index}: {:?}", e.quality);
+        // The arc is too short to fit.
+        for flag in [QualityFlags::PARTIAL_CONTOUR, QualityFlags::NO_CURVE_FIT] {
+            assert!(e.quality.flags.has(flag), "{seed}/{index}: {:?}", e.quality);
+        }
+        let angle = deg(e.pose.normal, f3(s.truth.normal));
+        assert!(angle <= max_deg, "{seed}/{index}: {angle:.1} deg off");
+    }
+}
+
+/// Two half-open mouths behind a spoon (seed 2027 `half_open_spoon_0002` and `_0016`) where
+/// the spoon's plane outscored the lips' and took the lip surface, 53 deg off (54 deg and
+/// score 0 for `_0002` since the sixth session), until points in front of a RANSAC hypothesis
+/// counted against it (`gate::FRONT_PENALTY`): now the lips are found, 83 and 97 % of the
+/// contour traced, 5.2 and 2.3 deg off when this was written, flagged `occluder`.
+#[test]
+fn a_spoon_in_front_of_the_lips_does_not_take_the_ring_plane() {
+    let cfg = Config {
+        state: StatePolicy::Given(MouthState::HalfOpen),
+        ..Config::default()
+    };
+    for index in [2, 16] {
+        let s = scene(2027, SynthState::HalfOpen, Perturb::Spoon, index);
+        let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{index}: {err}"));
         assert!(
-            e.quality.flags.has(QualityFlags::PARTIAL_CONTOUR),
-            "{seed}/{index}: {:?}",
+            e.quality.flags.has(QualityFlags::OCCLUDER),
+            "{index}: {:?}",
             e.quality
         );
-        // Where the spoon took the lip surface (no bound on the angle), what is left of the
-        // contour may or may not hold an ellipse (seed 2027 `_0002` does since the sixth
-        // session's refinement fix: 54 deg off, score 0); either way the estimate is low
-        // quality and partial. Where the lips were found, the arc is too short to fit.
-        if let Some(max_deg) = max_deg {
-            assert!(
-                e.quality.flags.has(QualityFlags::NO_CURVE_FIT),
-                "{seed}/{index}: {:?}",
-                e.quality
-            );
-            let angle = deg(e.pose.normal, f3(s.truth.normal));
-            assert!(angle <= max_deg, "{seed}/{index}: {angle:.1} deg off");
-        }
+        assert!(e.quality.arc_coverage >= 0.75, "{index}: {:?}", e.quality);
+        let angle = deg(e.pose.normal, f3(s.truth.normal));
+        assert!(angle <= 8.0, "{index}: {angle:.1} deg off");
     }
 }
 
@@ -288,6 +298,35 @@ fn a_cavity_plane_with_the_lips_in_front_is_not_the_lip_ring() {
         let e = run_depth(&s, &cfg).unwrap_or_else(|err| panic!("{seed}/{index}: {err}"));
         let angle = deg(e.pose.normal, f3(s.truth.normal));
         assert!(angle <= 8.0, "{seed}/{index}: {angle:.1} deg off");
+    }
+}
+
+/// A wide-open mouth whose tongue lies 7-10 mm behind its lips: a plane tilted through one
+/// side of the lips and the tongue had more inliers than the lip ring, which then had points
+/// in front of it (fresh-15, seed 8675309: the estimates' centres 4.5-10.4 mm off, two
+/// open mouths taken for half-open, the half-open one for closed). Points in front of a
+/// RANSAC hypothesis now count against it (`gate::FRONT_PENALTY`): centres 0.8-2.6 mm off,
+/// states right, when this was written.
+#[test]
+fn a_tongue_close_behind_the_lips_does_not_take_the_ring_plane() {
+    for (state, index) in [
+        (SynthState::Open, 0),
+        (SynthState::Open, 24),
+        (SynthState::HalfOpen, 13),
+    ] {
+        let s = scene(8675309, state, Perturb::None, index);
+        let e = run_depth(&s, &Config::default())
+            .unwrap_or_else(|err| panic!("{state:?} {index}: {err}"));
+        assert_eq!(
+            e.state,
+            kernel_state(state),
+            "{state:?} {index}: {:?}",
+            e.evidence
+        );
+        let c = e.pose.centre_mm;
+        let t = f3(s.truth.centre_mm);
+        let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+        assert!(off <= 3.5, "{state:?} {index}: centre {off:.1} mm off");
     }
 }
 
@@ -546,7 +585,11 @@ fn run_fed(
 /// (`robust::skin_check`; scenes of the sixth session's validation set, seed 70707, and of
 /// fresh-4b, seed 77777: 20-74 deg off without the ring, 2-8 deg with it when measured). The
 /// centre and the model stay the lips' but where the estimate is made again
-/// (`robust::skin_front`).
+/// (`robust::skin_front`). Two were left out when points in front of a RANSAC hypothesis
+/// came to count against it (`gate::FRONT_PENALTY`), as their lips no longer face the wrong
+/// way: seed 70707 `half_open_poor_seg_0018` (the lips alone 6 deg off) and `open_spoon_0008`
+/// (16 deg off alone; with the ring the estimate made again without the spoon is 4.2 deg off,
+/// flagged `occluder` and `partial_contour`).
 #[test]
 fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
     use mouthpose::skin_ring::DEFAULT_RING;
@@ -554,8 +597,6 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
         (SynthState::Closed, Perturb::Spoon, 70707, 1),
         (SynthState::Closed, Perturb::Spoon, 70707, 3),
         (SynthState::HalfOpen, Perturb::Spoon, 70707, 12),
-        (SynthState::HalfOpen, Perturb::PoorSeg, 70707, 18),
-        (SynthState::Open, Perturb::Spoon, 70707, 8),
         (SynthState::Closed, Perturb::None, 77777, 16),
     ] {
         let s = scene(seed, state, perturb, index);

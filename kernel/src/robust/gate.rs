@@ -4,7 +4,8 @@
 //!    wide empty gaps; background leaking into the mask (0.5-1 m behind) is a separate cluster.
 //!    The nearest cluster holding a fair share of the points is the face.
 //! 2. [`ransac_plane`]: a deterministic, bounded RANSAC plane through the gated points finds
-//!    the lip ring, refined by total least squares; then the same search among the points in
+//!    the lip ring (points in front of a hypothesis count against it: [`FRONT_PENALTY`]),
+//!    refined by total least squares; then the same search among the points in
 //!    front of it, whose surface is taken when it holds at least 30 % of the first plane's
 //!    inliers (the floor of a wide-open mouth's cavity can outnumber the lips), or 10 % when
 //!    more points lie in front of the first plane than behind it and that surface faces the
@@ -302,6 +303,21 @@ fn facing(f: &PlaneFit) -> f32 {
 /// Fewest gated points a RANSAC plane is searched among.
 const MIN_RANSAC_POINTS: u32 = 12;
 
+/// A RANSAC hypothesis scores [`INLIER_WEIGHT`] for each scored point within its band and
+/// loses [`FRONT_PENALTY`] for each one more than [`FRONT_OF_PLANE_MM`] in front of it: the
+/// lip ring is the frontmost surface, with nothing in front of it but an occluder. Without the
+/// penalty, a plane tilted 12-15° through one side of the lips and a tongue 7-10 mm behind the
+/// other side could outscore the ring in a wide-open mouth (fresh-15 `open_none_0000`, 0024:
+/// its centre 5-9 mm behind the lips, taken for half-open). Penalty per inlier weight, chosen
+/// on the nine development sets (robust, 1 mm, given state, mean degrees clean / poor
+/// segmentation / spoon, half-open and open): 0 (before) 0.776 0.672 / 1.243 1.203 / 1.889
+/// 1.354; 0.5: 0.772 0.673 / 1.233 1.208 / 1.827 1.323; **0.75**: 0.769 0.674 / 1.208 1.208 /
+/// 1.827 1.315; 1: one half-open mouth behind a spoon fails; 1.5 and 2: open clean 0.687.
+/// No clean closed mouth moves by 0.01° (`docs/DEVELOPING.md`, sixteenth session).
+const FRONT_PENALTY: i32 = 3;
+/// See [`FRONT_PENALTY`].
+const INLIER_WEIGHT: i32 = 4;
+
 /// [`ransac_plane`]'s search among the gated points that `keep` accepts, of which there must
 /// be at least `needed` (and [`MIN_RANSAC_POINTS`]).
 fn ransac_plane_among(
@@ -328,7 +344,7 @@ fn ransac_plane_among(
     }
     let stride = (n / RANSAC_SCORED).max(1);
     let mut rng = XorShift(0x9E37_79B9 ^ n as u32);
-    let mut best: Option<(u32, Plane)> = None;
+    let mut best: Option<(i32, Plane)> = None;
     let pick = |rng: &mut XorShift| -> Option<[f32; 3]> {
         for _ in 0..16 {
             let p = cells[rng.below(n)].centroid_mm();
@@ -361,21 +377,27 @@ fn ransac_plane_among(
             point_mm: a,
             normal: nrm,
         };
-        // Scored on every `stride`-th cell; given up as soon as the cells left cannot lift it
-        // above the best so far (exact: the same hypothesis wins as with full scoring).
-        let to_beat = best.map_or(0, |(s, _)| s + 1);
-        let mut left = n.div_ceil(stride) as u32;
-        let mut score = 0u32;
+        // Scored on every `stride`-th cell ([`FRONT_PENALTY`]); given up as soon as the cells
+        // left cannot lift it above the best so far (exact: the same hypothesis wins as with
+        // full scoring).
+        let to_beat = best.map_or(i32::MIN, |(s, _)| s + 1);
+        let mut left = n.div_ceil(stride) as i32 * INLIER_WEIGHT;
+        let mut score = 0i32;
         // An index loop rather than `step_by`: fewer instructions on the M4F at opt-level "s".
         let mut i = 0;
         while i < n {
             if score + left < to_beat {
                 break;
             }
-            left -= 1;
+            left -= INLIER_WEIGHT;
             let p = cells[i].centroid_mm();
-            if usable(p) && hyp.signed_distance_mm(p).abs() < PLANE_BAND_MM {
-                score += 1;
+            if usable(p) {
+                let d = hyp.signed_distance_mm(p);
+                if d.abs() < PLANE_BAND_MM {
+                    score += INLIER_WEIGHT;
+                } else if d > FRONT_OF_PLANE_MM {
+                    score -= FRONT_PENALTY;
+                }
             }
             i += stride;
         }
