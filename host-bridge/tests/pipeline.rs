@@ -330,6 +330,25 @@ fn a_tongue_close_behind_the_lips_does_not_take_the_ring_plane() {
     }
 }
 
+/// A wide-open mouth whose tongue comes up close behind the lips: the lip surface sagged
+/// onto it (6 mm behind the ring plane at the mouth), the contour was traced round the
+/// tongue's top, 10 mm from the true centre, and the state taken for half-open or closed
+/// (fresh-15, seed 8675309, `open_none_0004` and `0007`). The surface is now fitted again
+/// without what lies behind the plane (`robust::SAG_TRIGGER_MM`): both states right, both
+/// centres about 1 mm off (`mouthpose eval`) when this was written.
+#[test]
+fn a_lip_surface_sagging_onto_the_tongue_is_fitted_again() {
+    for index in [4, 7] {
+        let s = scene(8675309, SynthState::Open, Perturb::None, index);
+        let e = run_depth(&s, &Config::default()).unwrap_or_else(|err| panic!("{index}: {err}"));
+        assert_eq!(e.state, MouthState::Open, "{index}: {:?}", e.evidence);
+        let c = e.pose.centre_mm;
+        let t = f3(s.truth.centre_mm);
+        let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+        assert!(off <= 2.5, "{index}: centre {off:.1} mm off");
+    }
+}
+
 /// A mask eroded into the lips leaves no outer border on the skin (development set seed
 /// 2027, scene `closed_poor_seg_0004`): the closed mouth's facing then comes from the lip
 /// surface, 26 deg off here, and the estimate must say so (it claimed quality 0.96).

@@ -108,6 +108,56 @@ impl Analysis {
     }
 }
 
+/// A lip surface whose height at the lip frame's origin (the ring plane's centroid, on the
+/// mouth) lies more than this behind the ring plane has sagged into the opening, mm. Lips
+/// stand in front of their ring plane there: on 588 clean development openings the height
+/// was above +1 mm on 533 (median centre error 0.78 mm) and below -3 mm on 7, four of them
+/// with the contour traced on a tongue close behind the lips (centre 7.5-11 mm off;
+/// `docs/DEVELOPING.md`, sixteenth session).
+const SAG_TRIGGER_MM: f32 = 2.5;
+/// ... and then it is fitted again without the points more than this behind the ring plane,
+/// mm. Chosen on the nine development sets with the trigger (mean degrees, given state, open
+/// mouths clean / poor segmentation / spoon): without 0.674 / 1.208 / 1.315; trigger 2.5 or
+/// 2, floor **3**: 0.666 / 1.196 / 1.294; floor 2: 0.669 / 1.205 / 1.296. No closed mouth's
+/// normal moved; of the half-open ones on 18 sets three did, by 0.17° at most.
+const SAG_FLOOR_MM: f32 = 3.0;
+
+/// The lip surface among the gated points (`local`: their lip-frame coordinates), from the
+/// ring plane's band, then refitted in front-biased bands. Points lower than `floor_mm` in
+/// the lip frame (negative: behind the ring plane) are left out of every fit.
+fn lip_surface<I: Iterator<Item = [f32; 3]> + Clone>(
+    local: &impl Fn() -> I,
+    frame: &Frame,
+    floor_mm: f32,
+) -> Result<(QuadricSurface, FitMetrics), Error> {
+    let band = gate::PLANE_BAND_MM + 1.0;
+    let local = || local().filter(|l| l[2] >= floor_mm);
+    // The refits take the first fit's scale for their normal equations: one pass each.
+    let (mut surface, scale_mm) = quadric::fit_surface_only_local_scaled(
+        local().filter(|l| libm::fabsf(l[2]) < band),
+        frame,
+    )?;
+    // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
+    // the inner lip wall stop pulling the lip surface back into the opening. Only the last
+    // fit's metrics are kept.
+    const REFITS: usize = SURFACE_BEHIND_SCHEDULE_MM.len();
+    let last = SURFACE_BEHIND_SCHEDULE_MM[REFITS - 1];
+    for &behind in &SURFACE_BEHIND_SCHEDULE_MM[..REFITS - 1] {
+        let s = surface;
+        surface = quadric::refit_surface_only_local(
+            local().filter(|l| (-behind..=FRONT_MM).contains(&s.residual_local_mm(*l))),
+            frame,
+            scale_mm,
+        )?;
+    }
+    let s = surface;
+    quadric::refit_surface_local(
+        local().filter(|l| (-last..=FRONT_MM).contains(&s.residual_local_mm(*l))),
+        frame,
+        scale_mm,
+    )
+}
+
 /// Stages 1 and 2: gate, lip-ring plane, lip frame, lip surface, point classes. Never
 /// inlined, so that its working memory (the depth histogram, RANSAC's samples) is off the
 /// stack before the contour and closed-mouth stages start.
@@ -139,31 +189,14 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     // Each selection is made on the points' lip-frame coordinates, which the fits take as
     // they are (one conversion per point and pass).
     let local = || pts().map(|p| frame.to_local(p));
-    let band = gate::PLANE_BAND_MM + 1.0;
-    // The refits take the first fit's scale for their normal equations: one pass each.
-    let (mut surface, scale_mm) = quadric::fit_surface_only_local_scaled(
-        local().filter(|l| libm::fabsf(l[2]) < band),
-        &frame,
-    )?;
-    // Front-biased refits: the band behind the surface narrows, so that the cavity rim and
-    // the inner lip wall stop pulling the lip surface back into the opening. Only the last
-    // fit's metrics are kept.
-    const REFITS: usize = SURFACE_BEHIND_SCHEDULE_MM.len();
-    let last = SURFACE_BEHIND_SCHEDULE_MM[REFITS - 1];
-    for &behind in &SURFACE_BEHIND_SCHEDULE_MM[..REFITS - 1] {
-        let s = surface;
-        surface = quadric::refit_surface_only_local(
-            local().filter(|l| (-behind..=FRONT_MM).contains(&s.residual_local_mm(*l))),
-            &frame,
-            scale_mm,
-        )?;
-    }
-    let s = surface;
-    let (surface, metrics) = quadric::refit_surface_local(
-        local().filter(|l| (-last..=FRONT_MM).contains(&s.residual_local_mm(*l))),
-        &frame,
-        scale_mm,
-    )?;
+    // A lip surface sagging far behind the ring plane at the mouth took in a tongue or
+    // cavity floor close behind the lips: fitted again without what lies behind the plane.
+    let fit = lip_surface(&local, &frame, f32::NEG_INFINITY)?;
+    let (surface, metrics) = if fit.0.height_mm(0.0, 0.0) < -SAG_TRIGGER_MM {
+        lip_surface(&local, &frame, -SAG_FLOOR_MM).unwrap_or(fit)
+    } else {
+        fit
+    };
     let mut a = Analysis {
         gate,
         frame,
