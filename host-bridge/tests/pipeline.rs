@@ -314,20 +314,26 @@ fn a_tongue_close_behind_the_lips_does_not_take_the_ring_plane() {
         (SynthState::Open, 24),
         (SynthState::HalfOpen, 13),
     ] {
-        let s = scene(8675309, state, Perturb::None, index);
-        let e = run_depth(&s, &Config::default())
-            .unwrap_or_else(|err| panic!("{state:?} {index}: {err}"));
-        assert_eq!(
-            e.state,
-            kernel_state(state),
-            "{state:?} {index}: {:?}",
-            e.evidence
-        );
-        let c = e.pose.centre_mm;
-        let t = f3(s.truth.centre_mm);
-        let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
-        assert!(off <= 3.5, "{state:?} {index}: centre {off:.1} mm off");
+        assert_auto_state_and_centre(8675309, state, index, 3.5);
     }
+}
+
+/// Auto mode on clean scene `index` of the cell (`state`, no perturbation) of the set with
+/// master seed `seed`: the state must be right and the centre within `max_mm` of the truth.
+fn assert_auto_state_and_centre(seed: u64, state: SynthState, index: u64, max_mm: f32) {
+    let s = scene(seed, state, Perturb::None, index);
+    let e =
+        run_depth(&s, &Config::default()).unwrap_or_else(|err| panic!("{state:?} {index}: {err}"));
+    assert_eq!(
+        e.state,
+        kernel_state(state),
+        "{state:?} {index}: {:?}",
+        e.evidence
+    );
+    let c = e.pose.centre_mm;
+    let t = f3(s.truth.centre_mm);
+    let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+    assert!(off <= max_mm, "{state:?} {index}: centre {off:.1} mm off");
 }
 
 /// A wide-open mouth whose tongue comes up close behind the lips: the lip surface sagged
@@ -339,13 +345,7 @@ fn a_tongue_close_behind_the_lips_does_not_take_the_ring_plane() {
 #[test]
 fn a_lip_surface_sagging_onto_the_tongue_is_fitted_again() {
     for index in [4, 7] {
-        let s = scene(8675309, SynthState::Open, Perturb::None, index);
-        let e = run_depth(&s, &Config::default()).unwrap_or_else(|err| panic!("{index}: {err}"));
-        assert_eq!(e.state, MouthState::Open, "{index}: {:?}", e.evidence);
-        let c = e.pose.centre_mm;
-        let t = f3(s.truth.centre_mm);
-        let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
-        assert!(off <= 2.5, "{index}: centre {off:.1} mm off");
+        assert_auto_state_and_centre(8675309, SynthState::Open, index, 2.5);
     }
 }
 

@@ -307,8 +307,8 @@ const MIN_RANSAC_POINTS: u32 = 12;
 /// loses [`FRONT_PENALTY`] for each one more than [`FRONT_OF_PLANE_MM`] in front of it: the
 /// lip ring is the frontmost surface, with nothing in front of it but an occluder. Without the
 /// penalty, a plane tilted 12-15° through one side of the lips and a tongue 7-10 mm behind the
-/// other side could outscore the ring in a wide-open mouth (fresh-15 `open_none_0000`, 0024:
-/// its centre 5-9 mm behind the lips, taken for half-open). Penalty per inlier weight, chosen
+/// other side could outscore the ring in a wide-open mouth (fresh-15 `open_none_0000` and
+/// `0024`: centres 7.6 and 4.5 mm off, taken for half-open). Penalty per inlier weight, chosen
 /// on the nine development sets (robust, 1 mm, given state, mean degrees clean / poor
 /// segmentation / spoon, half-open and open): 0 (before) 0.776 0.672 / 1.243 1.203 / 1.889
 /// 1.354; 0.5: 0.772 0.673 / 1.233 1.208 / 1.827 1.323; **0.75**: 0.769 0.674 / 1.208 1.208 /

@@ -190,7 +190,8 @@ pub(crate) fn analyse(cells: &[Voxel]) -> Result<Analysis, Error> {
     // they are (one conversion per point and pass).
     let local = || pts().map(|p| frame.to_local(p));
     // A lip surface sagging far behind the ring plane at the mouth took in a tongue or
-    // cavity floor close behind the lips: fitted again without what lies behind the plane.
+    // cavity floor close behind the lips: fitted again without what lies behind the plane
+    // (the first fit is kept if too little is left for that).
     let fit = lip_surface(&local, &frame, f32::NEG_INFINITY)?;
     let (surface, metrics) = if fit.0.height_mm(0.0, 0.0) < -SAG_TRIGGER_MM {
         lip_surface(&local, &frame, -SAG_FLOOR_MM).unwrap_or(fit)
