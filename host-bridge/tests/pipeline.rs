@@ -997,8 +997,8 @@ fn curve_turned(
     let (gain, c0) = match (lips.state, occluded) {
         (MouthState::Closed, false) => ([0.0, 0.0], 0.0671),
         (MouthState::Closed, true) => ([0.0, 0.25], 0.0671),
-        (MouthState::HalfOpen, _) => ([0.25, 0.25], 0.0425),
-        (MouthState::Open, _) => ([0.25, 0.25], 0.0203),
+        (MouthState::HalfOpen, _) => ([0.35, 0.35], 0.0425),
+        (MouthState::Open, _) => ([0.35, 0.35], 0.0203),
     };
     if flags.has(QualityFlags::BACKGROUND) || gain == [0.0, 0.0] {
         return n;
@@ -1323,11 +1323,13 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
 /// not exceed (closed, half-open, open) degrees. Measured: at the end of the thirteenth session
 /// 1.05 / 0.95 / 0.98; with the fourteenth session's corner axis, view gains and the skin
 /// normal carried to the centre 0.87 / 0.79 / 0.67; with the fifteenth session's turn by the
-/// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.77 / 0.49.
+/// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.77 / 0.49; with the sixteenth
+/// session's (the front penalty, the sag refit, the curve's gain 0.25 -> 0.35) 0.87 / 0.82 /
+/// 0.44 (half-open worse on these 12, better on 3,510 scenes of 18 sets: docs/DEVELOPING.md).
 const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 1.0),
     (SynthState::HalfOpen, 0.85),
-    (SynthState::Open, 0.6),
+    (SynthState::Open, 0.5),
 ];
 
 /// Checks each state's mean angle error of the robust mode with its skin ring, on the 12
@@ -1362,7 +1364,7 @@ fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
 
 /// The same guard behind a spoon (seed 7, 12 scenes per state). Measured: before the turn by
 /// the ring's curved slope (fourteenth session) 3.53 / 2.33 / 1.67, with it 3.38 / 2.04 /
-/// 1.37 (`docs/DEVELOPING.md`, fifteenth session).
+/// 1.37 (`docs/DEVELOPING.md`, fifteenth session); sixteenth session 3.38 / 2.09 / 1.35.
 const SPOON_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 3.45),
     (SynthState::HalfOpen, 2.2),

@@ -49,9 +49,10 @@
 //! *curved* slope at the centre ([`curved`]): a cubic height field fitted to the ring in the
 //! pose's own frame (`crate::skin_curve`, from the ring's moments of degree 6) has a slope
 //! at the centre that follows that face's own lean (fifteenth session: r = -0.62 against the
-//! up-down error of clean open mouths; the ring plane's slope, -0.21). A quarter of its
-//! deviation from the average slope ([`SkinPrior::curve_gain`], [`SkinPrior::curve_slope_up`])
-//! helps every state and condition; closed mouths gain only behind an occluder, and a leaking
+//! up-down error of clean open mouths; the ring plane's slope, -0.21). A share of its
+//! deviation from the average slope ([`SkinPrior::curve_gain`], [`SkinPrior::curve_slope_up`]:
+//! a quarter for closed mouths, 0.35 for half-open and open ones) helps every state and
+//! condition; closed mouths gain only behind an occluder, and a leaking
 //! mask's ring (flag [`QualityFlags::BACKGROUND`]) follows its strip, so it is not used there.
 //! The gains and the mean slope are the generator's face model again.
 //!
@@ -189,7 +190,15 @@ struct SkinPrior {
 /// by `mouthpose eval` on the held-out and seven fresh sets (1,800 scenes), mean degrees
 /// before -> after: clean 1.041 / 0.867 / 0.853 -> 1.041 / 0.761 / 0.699, poor segmentation
 /// 2.130 / 1.572 / 1.252 -> 2.130 / 1.457 / 1.103, spoon 3.391 / 2.037 / 1.732 -> 3.158 /
-/// 1.656 / 1.509.
+/// 1.656 / 1.509. Scanned again in the kernel in the sixteenth session (development sets,
+/// given state, mean degrees half-open / open; clean, poor segmentation, spoon): 0.25 for
+/// both 0.769 / 0.666, 1.208 / 1.196, 1.829 / 1.294; 0.35: 0.763 / 0.627, 1.201 / 1.220,
+/// 1.686 / 1.268; 0.5: 0.786 / 0.622, 1.219 / 1.304, 1.597 / 1.287; 0.35 and 0.5 for half-open
+/// mouths behind an occluder: 0.761 / 0.627, 1.196 / 1.220, 1.620 / 1.268, but the pipeline
+/// test's 12 half-open mouths behind a spoon went 1.98 -> 2.29. Kept: **0.35** (that test's
+/// 2.09); on the held-out and eight fresh sets (2,160 scenes) clean 0.727 / 0.697 -> 0.721 /
+/// 0.673, poor segmentation 1.419 / 1.079 -> 1.411 / 1.052, spoon 1.640 / 1.397 -> 1.548 /
+/// 1.362. Open mouths with poor segmentation on the development sets: 1.196 -> 1.220.
 const fn prior(state: MouthState) -> SkinPrior {
     match state {
         // 3.0°.
@@ -218,8 +227,8 @@ const fn prior(state: MouthState) -> SkinPrior {
             // 0.3° and 0.1° per mm.
             turn_across_rad_per_mm: 5.235_988e-3,
             turn_up_rad_per_mm: 1.745_329e-3,
-            curve_gain: [0.25, 0.25],
-            curve_gain_occluded: [0.25, 0.25],
+            curve_gain: [0.35, 0.35],
+            curve_gain_occluded: [0.35, 0.35],
             curve_slope_up: 0.0425,
         },
         // 2.0°.
@@ -232,8 +241,8 @@ const fn prior(state: MouthState) -> SkinPrior {
             view_gain_up: 0.95,
             turn_across_rad_per_mm: 0.0,
             turn_up_rad_per_mm: 0.0,
-            curve_gain: [0.25, 0.25],
-            curve_gain_occluded: [0.25, 0.25],
+            curve_gain: [0.35, 0.35],
+            curve_gain_occluded: [0.35, 0.35],
             curve_slope_up: 0.0203,
         },
     }
@@ -643,9 +652,13 @@ mod tests {
         let want = normalize(sub(f.z, add(scale(f.x, kx * 0.1), scale(f.y, ky * 0.08)))).unwrap();
         let off = libm::acosf(dot(turned.pose.normal, want).min(1.0)).to_degrees();
         assert!(off < 0.01, "{off}° from {want:?}: {:?}", turned.pose.normal);
-        // It did turn: by atan(0.25 * |(0.1, 0.08)|), about 1.8°.
+        // It did turn: by atan(|(kx 0.1, ky 0.08)|), 2.6° with the gains of 0.35.
         let by = libm::acosf(dot(turned.pose.normal, f.z).min(1.0)).to_degrees();
-        assert!((by - 1.83).abs() < 0.02, "{by}°");
+        let expected = libm::atanf(libm::hypotf(kx * 0.1, ky * 0.08)).to_degrees();
+        assert!(
+            by > 1.0 && (by - expected).abs() < 0.02,
+            "{by}° ({expected}°)"
+        );
         assert_eq!(turned.pose.centre_mm, e.pose.centre_mm);
     }
 
