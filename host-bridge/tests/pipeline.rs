@@ -6,6 +6,7 @@
 
 use mouthpose::synth::{self, MouthState as SynthState, Perturb, SceneSpec};
 use mouthpose_kernel::estimate::{Quality, QualityFlags};
+use mouthpose_kernel::geom::{norm, sub};
 use mouthpose_kernel::pipeline::{Config, Estimator};
 use mouthpose_kernel::pose::angle_between_rad;
 use mouthpose_kernel::voxel::Voxel;
@@ -56,6 +57,11 @@ fn scenes(state: SynthState, perturb: Perturb, n: u64) -> Vec<synth::Scene> {
     (0..n).map(|i| scene(7, state, perturb, i)).collect()
 }
 
+/// Distance from an estimated centre to the scene's true centre, mm.
+fn centre_off_mm(centre_mm: [f32; 3], s: &synth::Scene) -> f32 {
+    norm(sub(centre_mm, f3(s.truth.centre_mm)))
+}
+
 fn deg(a: [f32; 3], b: [f32; 3]) -> f32 {
     angle_between_rad(a, b).to_degrees()
 }
@@ -84,11 +90,7 @@ fn robust_mode_is_accurate_on_clean_scenes_with_the_given_state() {
                 panic!("{state:?} seed {}: {err}", s.truth.seed.unwrap_or(0))
             });
             angles.push(deg(e.pose.normal, f3(s.truth.normal)));
-            let c = e.pose.centre_mm;
-            let t = f3(s.truth.centre_mm);
-            centres.push(
-                ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt(),
-            );
+            centres.push(centre_off_mm(e.pose.centre_mm, &s));
         }
         let mean = angles.iter().sum::<f32>() / angles.len() as f32;
         centres.sort_by(f32::total_cmp);
@@ -330,9 +332,7 @@ fn assert_auto_state_and_centre(seed: u64, state: SynthState, index: u64, max_mm
         "{state:?} {index}: {:?}",
         e.evidence
     );
-    let c = e.pose.centre_mm;
-    let t = f3(s.truth.centre_mm);
-    let off = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+    let off = centre_off_mm(e.pose.centre_mm, &s);
     assert!(off <= max_mm, "{state:?} {index}: centre {off:.1} mm off");
 }
 
@@ -649,11 +649,10 @@ fn the_skin_ring_overrules_lips_that_face_the_wrong_way() {
         if with.pose.centre_mm == lips.pose.centre_mm {
             assert_eq!((with.state, with.model), (lips.state, lips.model), "{name}");
         } else {
-            let off_mm = |c: [f32; 3]| {
-                let t = f3(s.truth.centre_mm);
-                ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt()
-            };
-            let (before, after) = (off_mm(lips.pose.centre_mm), off_mm(with.pose.centre_mm));
+            let (before, after) = (
+                centre_off_mm(lips.pose.centre_mm, &s),
+                centre_off_mm(with.pose.centre_mm, &s),
+            );
             assert!(
                 after < 0.5 * before,
                 "{name}: centre {before} -> {after} mm off"

@@ -377,7 +377,7 @@ fn ransac_plane_among(
             point_mm: a,
             normal: nrm,
         };
-        // Scored on every `stride`-th cell ([`FRONT_PENALTY`]); given up as soon as the cells
+        // Scored on every `stride`-th cell (`FRONT_PENALTY`); given up as soon as the cells
         // left cannot lift it above the best so far (exact: the same hypothesis wins as with
         // full scoring).
         let to_beat = best.map_or(i32::MIN, |(s, _)| s + 1);
