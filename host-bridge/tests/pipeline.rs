@@ -744,8 +744,8 @@ fn the_skin_ring_leaves_out_a_spoon() {
 
 /// The ring's plane starts from its consensus plane (`skin_ring::consensus_plane`), not
 /// from a least-squares plane through every ring pixel: on the regression scenes behind a
-/// spoon (seed 7, 20 per state) the skin plane and the estimate are nearer the truth than
-/// with the least-squares start, and on clean scenes they are no worse.
+/// spoon (seed 7, 20 per state) the skin plane is nearer the truth than with the
+/// least-squares start, and the estimate is no worse there or on clean scenes.
 #[test]
 fn the_ring_plane_starts_from_its_consensus() {
     use mouthpose::skin_ring::{RingSpec, DEFAULT_RING};
@@ -762,16 +762,17 @@ fn the_ring_plane_starts_from_its_consensus() {
         // 4.22, estimate 2.48 / 2.69; clean: skin plane 2.79 / 2.79, estimate 1.149 / 1.146.
         // Since the posture is turned by the ring's curved slope as well (fifteenth session),
         // which makes up for much of what the worse plane leaves, behind a spoon the estimate
-        // is 2.24 / 2.26.
+        // is 2.24 / 2.26, and with the seventeenth session's gains 2.16 / 2.14: on these 60
+        // scenes the start no longer shows in the estimate, so it is held to "no worse" like
+        // the clean scenes. On the development sets (1,350 scenes) it still does: behind a
+        // spoon 2.37 / 2.59 (closed), 1.66 / 1.86 (half-open), 1.27 / 1.27 (open).
         if perturb == Perturb::Spoon {
             assert!(skin[0] < skin[1], "{perturb:?}: skin plane {skin:?}");
-            assert!(estimate[0] < estimate[1], "{perturb:?}: {estimate:?}");
-        } else {
-            assert!(
-                estimate[0] < estimate[1] + 0.05,
-                "{perturb:?}: {estimate:?}"
-            );
         }
+        assert!(
+            estimate[0] < estimate[1] + 0.05,
+            "{perturb:?}: {estimate:?}"
+        );
     }
 }
 
@@ -981,8 +982,7 @@ fn the_skin_ring_changes_only_the_facing() {
 /// by least squares to every `POINT_STRIDE`-th ring point within 64 mm of `origin` on every
 /// axis, in the frame
 /// of `n` and `x_axis`; the normal `z - kx b x - ky (c - c0) y` with the state's gains and
-/// offset; unchanged for a leak, a closed mouth in the clear, too few points or a slope
-/// deviation beyond 0.35.
+/// offset; unchanged for a leak, too few points or a slope deviation beyond 0.35.
 fn curve_turned(
     n: [f32; 3],
     centre_mm: [f32; 3],
@@ -994,10 +994,12 @@ fn curve_turned(
     let flags = lips.quality.flags;
     let occluded = flags.has(QualityFlags::OCCLUDER);
     let (gain, c0) = match (lips.state, occluded) {
-        (MouthState::Closed, false) => ([0.0, 0.0], 0.0671),
-        (MouthState::Closed, true) => ([0.0, 0.25], 0.0671),
-        (MouthState::HalfOpen, _) => ([0.35, 0.35], 0.0425),
-        (MouthState::Open, _) => ([0.35, 0.35], 0.0203),
+        (MouthState::Closed, false) => ([0.3, 0.25], 0.0671),
+        (MouthState::Closed, true) => ([0.3, 0.35], 0.0671),
+        (MouthState::HalfOpen, false) => ([0.5, 0.35], 0.0425),
+        (MouthState::HalfOpen, true) => ([0.35, 0.35], 0.0425),
+        (MouthState::Open, false) => ([0.5, 0.35], 0.0203),
+        (MouthState::Open, true) => ([0.35, 0.35], 0.0203),
     };
     if flags.has(QualityFlags::BACKGROUND) || gain == [0.0, 0.0] {
         return n;
@@ -1324,7 +1326,9 @@ fn an_open_mouths_corner_axis_follows_the_head_roll() {
 /// normal carried to the centre 0.87 / 0.79 / 0.67; with the fifteenth session's turn by the
 /// ring's curved slope (`kernel::skin_curve`) 0.87 / 0.77 / 0.49; with the sixteenth
 /// session's (the front penalty, the sag refit, the curve's gain 0.25 -> 0.35) 0.87 / 0.82 /
-/// 0.44 (half-open worse on these 12, better on 3,510 scenes of 18 sets: docs/DEVELOPING.md).
+/// 0.44 (half-open worse on these 12, better on 3,510 scenes of 18 sets: docs/DEVELOPING.md);
+/// with the seventeenth session's curve gains (closed mouths turned in the clear too) 0.89 /
+/// 0.83 / 0.43 (closed worse on these 12; on the 554 clean closed mouths of 19 sets 1.04 -> 0.97).
 const CLEAN_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
     (SynthState::Closed, 1.0),
     (SynthState::HalfOpen, 0.85),
@@ -1363,9 +1367,11 @@ fn the_robust_mode_with_its_skin_ring_keeps_its_accuracy_on_clean_scenes() {
 
 /// The same guard behind a spoon (seed 7, 12 scenes per state). Measured: before the turn by
 /// the ring's curved slope (fourteenth session) 3.53 / 2.33 / 1.67, with it 3.38 / 2.04 /
-/// 1.37 (`docs/DEVELOPING.md`, fifteenth session); sixteenth session 3.38 / 2.09 / 1.35.
+/// 1.37 (`docs/DEVELOPING.md`, fifteenth session); sixteenth session 3.38 / 2.09 / 1.35;
+/// seventeenth session (the closed mouths' gains behind an occluder 0 / 0.25 -> 0.3 / 0.35)
+/// 3.01 / 2.09 / 1.35.
 const SPOON_GUARDS_WITH_RING_DEG: [(SynthState, f32); 3] = [
-    (SynthState::Closed, 3.45),
+    (SynthState::Closed, 3.2),
     (SynthState::HalfOpen, 2.2),
     (SynthState::Open, 1.5),
 ];
