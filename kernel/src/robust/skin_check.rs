@@ -206,7 +206,7 @@ struct SkinPrior {
 /// clean / poor segmentation / spoon, old -> new): closed in the clear 0 / 0 -> **0.3 /
 /// 0.25** 1.031 -> 0.965, 1.891 -> 1.802 (0.2-0.4 / 0.2-0.25 within 0.01°; the fifteenth
 /// session's numpy split model had found a quarter costing 0.01-0.03°, the kernel's cubic
-/// does not), behind an occluder 0 / 0.25 -> **0.3 / 0.35** spoon 2.585 -> 2.373 (0.4 /
+/// does not), behind an occluder 0 / 0.25 -> **0.3 / 0.35** spoon 2.584 -> 2.373 (0.4 /
 /// 0.45: 2.335); half-open in the clear 0.35 / 0.35 -> **0.5 / 0.35** 0.763 -> 0.762, 1.201
 /// -> 1.180 (0.7: 0.767, 1.160; behind an occluder kept: 0.35 / 0.45 gave spoon 1.635, but the
 /// sixteenth session's 0.5 failed the seed-7 spoon guard); open in
