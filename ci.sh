@@ -108,6 +108,12 @@ firmware() {
             echo "firmware: software f64 arithmetic is linked in (an f64 operation, or a libm function that computes in f64: use mouthpose_kernel::math)" >&2
             exit 1
         fi
+        # Nor 64-bit division (the bench's tick arithmetic once linked __aeabi_uldivmod: 0.9 KiB
+        # of flash for three divisions in its logging; firmware-example/src/measure.rs).
+        if grep -aq __aeabi_uldivmod target/thumbv7em-none-eabihf/release/mouthpose-firmware-example; then
+            echo "firmware: 64-bit division is linked in (a u64 / or %: divide in 32 bits, as measure::div_u32 does)" >&2
+            exit 1
+        fi
     )
     log "firmware: qemu-selftest.sh"
     timeout 600 firmware-example/qemu-selftest.sh

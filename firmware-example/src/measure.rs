@@ -41,9 +41,28 @@ pub const QEMU_SYSTICK_HZ: u64 = 168_000_000;
 /// Frames whose individual counts are kept and logged.
 const KEEP: usize = 8;
 
-/// SysTick ticks to instructions under `-icount shift=0` (1 instruction = 1 ns).
+/// SysTick ticks to instructions under `-icount shift=0` (1 instruction = 1 ns), rounded to
+/// the nearest: `ticks * 1e9 / 168e6 = ticks * 125 / 21`. In 32 bits, since a 64-bit
+/// division would link the runtime's `__aeabi_uldivmod` (about 1 KiB of flash, for logging
+/// alone): exact up to [`MAX_TICKS_EXACT`] ticks (204 M instructions, 13 frames' worth),
+/// saturating there.
 pub fn qemu_ticks_to_instructions(ticks: u64) -> u64 {
-    (ticks * 1_000_000_000 + QEMU_SYSTICK_HZ / 2) / QEMU_SYSTICK_HZ
+    const { assert!(1_000_000_000 * 21 == QEMU_SYSTICK_HZ * 125) };
+    let t = u32::try_from(ticks)
+        .unwrap_or(u32::MAX)
+        .min(MAX_TICKS_EXACT);
+    // 21 is odd, so `t * 125 / 21` is never halfway: adding 10 rounds it to the nearest.
+    u64::from((t * 125 + 10) / 21)
+}
+
+/// Most SysTick ticks [`qemu_ticks_to_instructions`] converts exactly (`t * 125 + 10` fits
+/// 32 bits).
+pub const MAX_TICKS_EXACT: u32 = (u32::MAX - 10) / 125;
+
+/// `a / b` in 32 bits (no 64-bit division in the firmware, [`qemu_ticks_to_instructions`]),
+/// `a` saturated at `u32::MAX` (25 s of SysTick at 168 MHz); `b` at least 1.
+fn div_u32(a: u64, b: u32) -> u64 {
+    u64::from(u32::try_from(a).unwrap_or(u32::MAX) / b.max(1))
 }
 
 /// The counters a bench reads.
@@ -145,7 +164,7 @@ pub fn run(est: &mut Est<'_>, c: &Counters, frames: u32) -> BenchResult {
         }
     }
     defmt::info!("bench: per frame (first {=usize}): {}", kept.len(), kept);
-    let per_frame = total_ticks / u64::from(frames);
+    let per_frame = div_u32(total_ticks, frames);
     if cfg!(feature = "semihosting") {
         defmt::info!(
             "bench: {=u32} frames x {=u32} points at 1 mm voxels: {=u64} SysTick ticks/frame = {=u64} instructions/frame (SysTick); {=u32} instructions/frame (TIM2, frames without a SysTick wrap); {=u32} failed",
@@ -162,7 +181,7 @@ pub fn run(est: &mut Est<'_>, c: &Counters, frames: u32) -> BenchResult {
             frames,
             scene.points,
             per_frame,
-            per_frame * 1_000_000 / u64::from(crate::board::SYSCLK_HZ),
+            div_u32(per_frame, crate::board::SYSCLK_HZ / 1_000_000),
             crate::board::SYSCLK_HZ / 1_000_000,
             failures
         );

@@ -33,8 +33,9 @@
 //! [`POINT_STRIDE`]-th within reach): 18 multiplications for the powers, then 168
 //! multiplications and 84 additions. Per
 //! [`CurveMoments::slope_at`]: 35 sums, each a product of at most six linear forms expanded
-//! term by term (at most 4⁶ terms, about 1 M instructions per frame on the M4F in all), and
-//! a 7 x 7 elimination in place; no iteration, a few hundred bytes of stack.
+//! by the multinomial theorem (1,586 terms in all; term by term, as the fifteenth session
+//! did, they had 10,253: about 1.06 M instructions per frame on the M4F, now about 0.22 M),
+//! and a 7 x 7 elimination in place; no iteration, a few hundred bytes of stack.
 
 use crate::geom::{dot, is_finite3, Frame};
 
@@ -69,9 +70,6 @@ const fn index(a: usize, b: usize, c: usize) -> usize {
     // Monomials of lower degree, then those of degree d with a smaller `a`, then `b`.
     d * (d + 1) * (d + 2) / 6 + a * (2 * d + 3 - a) / 2 + b
 }
-
-/// A linear form `l·d + l0` in the scaled coordinates `d`.
-type Form = [f32; 4];
 
 /// The ring's moments of degree <= [`MAX_DEGREE`] for one frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -183,50 +181,97 @@ impl CurveMoments {
             (o[1] - frame.origin_mm[1]) / SCALE_MM,
             (o[2] - frame.origin_mm[2]) / SCALE_MM,
         ];
-        let form = |axis: [f32; 3]| -> Form { [axis[0], axis[1], axis[2], dot(axis, t)] };
-        let uvw = [form(frame.x), form(frame.y), form(frame.z)];
+        let pw = form_powers(frame, t);
         let mut g = [[0.0f32; TERMS]; TERMS];
         let mut h = [0.0f32; TERMS];
         for (i, &[pi, qi]) in POWERS.iter().enumerate() {
             for (j, &[pj, qj]) in POWERS.iter().enumerate().take(i + 1) {
-                g[i][j] = self.sum_of(&uvw, [pi + pj, qi + qj, 0]);
+                g[i][j] = self.sum_of(&pw, [pi + pj, qi + qj, 0]);
             }
-            h[i] = self.sum_of(&uvw, [pi, qi, 1]);
+            h[i] = self.sum_of(&pw, [pi, qi, 1]);
         }
         solve_spd(&mut g, &mut h)?;
         (h[1].is_finite() && h[2].is_finite()).then_some([h[1], h[2]])
     }
 
     /// Sum over the points of `u^p v^q w^r` for `powers` `[p, q, r]` (`p + q + r` at most
-    /// [`MAX_DEGREE`]) and the linear forms `uvw`: the product expanded term by term (each
-    /// factor contributes its x, y, z or constant term; at most 4⁶ = 4,096 terms), each
-    /// term's coefficient times the moment of its monomial. No coefficient array: a few
-    /// words of stack.
+    /// [`MAX_DEGREE`], `r` at most 1: the normal equations need no more), with `u`, `v`, `w`
+    /// the linear forms whose coefficients' powers are `pw` ([`Powers`]): `u^p` and `v^q`
+    /// expanded by the multinomial theorem ([`expand`]: `C(n + 3, 3)` terms for the n-th
+    /// power, 84 at most, where a term-by-term expansion has 4^n), each product of their terms
+    /// times `w`'s four, contracted with the moments. 1,586 terms for the 35 sums of a slope
+    /// (10,253 term by term). No coefficient array: a few words of stack.
     #[inline(never)]
-    fn sum_of(&self, uvw: &[Form; 3], powers: [usize; 3]) -> f32 {
-        let mut factors = [&uvw[0]; MAX_DEGREE];
-        let mut k = 0;
-        for (f, n) in uvw.iter().zip(powers) {
-            for _ in 0..n {
-                if k < MAX_DEGREE {
-                    factors[k] = f;
-                    k += 1;
-                }
-            }
-        }
+    fn sum_of(&self, pw: &Powers, powers: [usize; 3]) -> f32 {
+        let [p, q, r] = powers;
+        let w = &pw[2];
+        let at = |e: [usize; 3]| self.sums[index(e[0], e[1], e[2])];
         let mut total = 0.0f32;
-        for choice in 0..1u32 << (2 * k) {
-            let (mut coef, mut e) = (1.0f32, [0usize; 3]);
-            for (j, f) in factors[..k].iter().enumerate() {
-                let term = ((choice >> (2 * j)) & 3) as usize;
-                coef *= f[term];
-                if term < 3 {
-                    e[term] += 1;
+        expand(&pw[0], p, &mut |eu, cu| {
+            expand(&pw[1], q, &mut |ev, cv| {
+                // w^0 = 1 (the constant's term alone, `pw[2][3][0]` = 1); w^1 = l_x x + l_y y
+                // + l_z z + l_0 (`pw[2][k][1]` = l_k).
+                let mut s = 0.0f32;
+                for k in if r > 0 { 0..4 } else { 3..4 } {
+                    let mut e = [eu[0] + ev[0], eu[1] + ev[1], eu[2] + ev[2]];
+                    if k < 3 {
+                        e[k] += 1;
+                    }
+                    s += w[k][r] * at(e);
                 }
-            }
-            total += coef * self.sums[index(e[0], e[1], e[2])];
-        }
+                total += cu * cv * s;
+            });
+        });
         total
+    }
+}
+
+/// Powers 0 to [`MAX_DEGREE`] of each coefficient (x, y, z, constant) of the three linear
+/// forms `u`, `v`, `w`, each divided by its factorial: `[form][coefficient][k]` = `l^k / k!`.
+type Powers = [[[f32; MAX_DEGREE + 1]; 4]; 3];
+
+/// The [`Powers`] of the forms `u = x·d + x·t`, `v`, `w` (`frame`'s axes `x`, `y`, `z`) in the
+/// scaled coordinates `d`, for the scaled offset `t` of the moments' origin from `frame`'s.
+fn form_powers(frame: &Frame, t: [f32; 3]) -> Powers {
+    let mut pw: Powers = [[[1.0; MAX_DEGREE + 1]; 4]; 3];
+    for (form, axis) in pw.iter_mut().zip([frame.x, frame.y, frame.z]) {
+        let l = [axis[0], axis[1], axis[2], dot(axis, t)];
+        for (p, lc) in form.iter_mut().zip(l) {
+            for k in 1..=MAX_DEGREE {
+                p[k] = p[k - 1] * lc / k as f32;
+            }
+        }
+    }
+    pw
+}
+
+/// `k!` for `k` up to [`MAX_DEGREE`], exact in `f32`.
+const FACTORIAL: [f32; MAX_DEGREE + 1] = [1.0, 1.0, 2.0, 6.0, 24.0, 120.0, 720.0];
+
+/// The terms of `(l_x x + l_y y + l_z z + l_0)^n` (`n` at most [`MAX_DEGREE`]) for the linear
+/// form whose scaled coefficients' powers are `pw` (`pw[coefficient][k] = l^k / k!`):
+/// `f([a, b, c], coef)` for each `a + b + c + e = n`, with `coef = n! / (a! b! c! e!) l_x^a
+/// l_y^b l_z^c l_0^e`, the coefficient of `x^a y^b z^c`. One copy for the three forms (a
+/// `dyn` callback: flash is short, and a call per term costs little next to the
+/// term-by-term expansion it replaced).
+#[inline(never)]
+fn expand(pw: &[[f32; MAX_DEGREE + 1]; 4], n: usize, f: &mut dyn FnMut([usize; 3], f32)) {
+    let n = n.min(MAX_DEGREE);
+    let whole = FACTORIAL[n];
+    for (a, xa) in pw[0][..=n].iter().enumerate() {
+        let rest = n - a;
+        for (b, yb) in pw[1][..=rest].iter().enumerate() {
+            let left = rest - b;
+            let cab = whole * xa * yb;
+            // `c` runs up while the constant's power `e = left - c` runs down.
+            for (c, (zc, le)) in pw[2][..=left]
+                .iter()
+                .zip(pw[3][..=left].iter().rev())
+                .enumerate()
+            {
+                f([a, b, c], cab * zc * le);
+            }
+        }
     }
 }
 
@@ -369,6 +414,49 @@ mod tests {
             m.push(*p);
         }
         m
+    }
+
+    #[test]
+    fn each_sum_in_a_turned_frame_is_the_direct_sum_over_the_points() {
+        let f = frame([12.0, -25.0, 310.0], [0.5, -0.4, 0.3]);
+        let (_, pts) = ring(&f, 0.3);
+        let origin = [19.0f32, -21.0, 304.0];
+        let m = moments_of(&pts, origin);
+        let s = f64::from(SCALE_MM);
+        let t = core::array::from_fn(|k| (origin[k] - f.origin_mm[k]) / SCALE_MM);
+        let pw = form_powers(&f, t);
+        // The points the moments took, in the frame's scaled u, v, w.
+        let local: Vec<[f64; 3]> = pts
+            .iter()
+            .step_by(POINT_STRIDE as usize)
+            .map(|p| {
+                let d: [f64; 3] = core::array::from_fn(|k| f64::from(p[k] - f.origin_mm[k]));
+                let on = |a: [f32; 3]| (0..3).map(|k| f64::from(a[k]) * d[k]).sum::<f64>() / s;
+                [on(f.x), on(f.y), on(f.z)]
+            })
+            .collect();
+        assert_eq!(local.len() as u32, m.count());
+        let mut checked = 0;
+        for p in 0..=MAX_DEGREE {
+            for q in 0..=MAX_DEGREE - p {
+                // The normal equations take `w` to the power 0 or 1 only.
+                for r in 0..=(MAX_DEGREE - p - q).min(1) {
+                    let term = |l: &[f64; 3]| {
+                        l[0].powi(p as i32) * l[1].powi(q as i32) * l[2].powi(r as i32)
+                    };
+                    let direct: f64 = local.iter().map(term).sum();
+                    let scale: f64 = local.iter().map(|l| term(l).abs()).sum();
+                    let got = f64::from(m.sum_of(&pw, [p, q, r]));
+                    assert!(
+                        (got - direct).abs() <= 1e-4 * scale.max(1.0),
+                        "u^{p} v^{q} w^{r}: {got} against {direct} (scale {scale})"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        // 28 sums with `p + q <= 6` and `r = 0`, 21 with `p + q <= 5` and `r = 1`.
+        assert_eq!(checked, 49);
     }
 
     #[test]
