@@ -31,7 +31,9 @@
 //! # Memory and time
 //! [`MONOMIALS`] `f32` sums, the origin and three counts: 364 bytes. Per point taken (every
 //! [`POINT_STRIDE`]-th within reach): 18 multiplications for the powers, then 168
-//! multiplications and 84 additions. Per
+//! multiplications and 84 additions (each monomial from its parent, 83 multiplications
+//! through a table and a buffer of values, cost the M4F 0.19 M more per frame: more loads
+//! and stores). Per
 //! [`CurveMoments::slope_at`]: 35 sums, each a product of at most six linear forms expanded
 //! by the multinomial theorem (1,586 terms in all; term by term, as the fifteenth session
 //! did, they had 10,253: about 1.06 M instructions per frame on the M4F, now about 0.22 M),
@@ -340,6 +342,30 @@ mod tests {
     #[test]
     fn the_moments_take_the_documented_memory() {
         assert_eq!(core::mem::size_of::<CurveMoments>(), 364);
+    }
+
+    #[test]
+    fn each_moment_is_the_sum_of_its_monomial_over_the_points() {
+        let f = frame([12.0, -25.0, 310.0], [0.5, -0.4, 0.3]);
+        let (_, pts) = ring(&f, 0.3);
+        let origin = [19.0f32, -21.0, 304.0];
+        let m = moments_of(&pts, origin);
+        let scaled: Vec<[f64; 3]> = pts
+            .iter()
+            .step_by(POINT_STRIDE as usize)
+            .map(|p| core::array::from_fn(|k| f64::from(p[k] - origin[k]) / f64::from(SCALE_MM)))
+            .collect();
+        for_each_monomial(MAX_DEGREE, |i, [a, b, c]| {
+            let term =
+                |d: &[f64; 3]| d[0].powi(a as i32) * d[1].powi(b as i32) * d[2].powi(c as i32);
+            let direct: f64 = scaled.iter().map(term).sum();
+            let scale: f64 = scaled.iter().map(|d| term(d).abs()).sum();
+            let got = f64::from(m.sums[i]);
+            assert!(
+                (got - direct).abs() <= 1e-5 * scale.max(1.0),
+                "x^{a} y^{b} z^{c}: {got} against {direct}"
+            );
+        });
     }
 
     #[test]
