@@ -206,6 +206,7 @@ impl CurveMoments {
     #[inline(never)]
     fn sum_of(&self, pw: &Powers, powers: [usize; 3]) -> f32 {
         let [p, q, r] = powers;
+        debug_assert!(r <= 1, "w^{r}: only its powers 0 and 1 are expanded");
         let w = &pw[2];
         let at = |e: [usize; 3]| self.sums[index(e[0], e[1], e[2])];
         let mut total = 0.0f32;
