@@ -43,7 +43,7 @@ const KEEP: usize = 8;
 
 /// SysTick ticks to instructions under `-icount shift=0` (1 instruction = 1 ns), rounded to
 /// the nearest: `ticks * 1e9 / 168e6 = ticks * 125 / 21`. In 32 bits, since a 64-bit
-/// division would link the runtime's `__aeabi_uldivmod` (about 1 KiB of flash, for logging
+/// division would link the runtime's `__aeabi_uldivmod` (about 0.9 KiB of flash, for logging
 /// alone): exact up to [`MAX_TICKS_EXACT`] ticks (204 M instructions, 13 frames' worth),
 /// saturating there.
 pub fn qemu_ticks_to_instructions(ticks: u64) -> u64 {

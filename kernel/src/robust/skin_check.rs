@@ -208,11 +208,11 @@ struct SkinPrior {
 /// session's numpy split model had found a quarter costing 0.01-0.03°, the kernel's cubic
 /// does not), behind an occluder 0 / 0.25 -> **0.3 / 0.35** spoon 2.584 -> 2.373 (0.4 /
 /// 0.45: 2.335); half-open in the clear 0.35 / 0.35 -> **0.5 / 0.35** 0.763 -> 0.762, 1.201
-/// -> 1.180 (0.7: 0.767, 1.160; behind an occluder kept: 0.35 / 0.45 gave spoon 1.635, but the
-/// sixteenth session's 0.5 failed the seed-7 spoon guard); open in
-/// the clear 0.35 / 0.35 -> **0.5 / 0.35** 0.627 -> 0.618, 1.220 -> 1.222 (0.7 / 0.35: 0.615,
-/// 1.230; 0.35 / 0.45: 0.620, 1.254), behind an occluder kept (0.5 / 0.35: spoon 1.259, but
-/// 1.364 against 1.356 on the test sets). Then measured by `mouthpose eval` on the held-out
+/// -> 1.180 (0.7: 0.767, 1.160), behind an occluder kept (0.35 / 0.45 gave spoon 1.635, but
+/// the sixteenth session's 0.5 failed the seed-7 spoon guard); open in the clear 0.35 /
+/// 0.35 -> **0.5 / 0.35** 0.627 -> 0.618, 1.220 -> 1.222 (0.7 / 0.35: 0.615, 1.230; 0.35 /
+/// 0.45: 0.620, 1.254), behind an occluder kept (0.5 / 0.35: spoon 1.259, but 1.364 against
+/// 1.356 on the test sets). Then measured by `mouthpose eval` on the held-out
 /// and nine fresh sets (2,340 scenes): clean 1.051 / 0.718 / 0.676 -> 0.982 / 0.718 / 0.666,
 /// poor segmentation 2.088 / 1.699 / 1.039 -> 1.958 / 1.683 / 1.032, spoon 2.881 / 1.532 /
 /// 1.356 -> 2.561 / 1.531 / 1.355.
