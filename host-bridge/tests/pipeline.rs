@@ -336,6 +336,49 @@ fn assert_auto_state_and_centre(seed: u64, state: SynthState, index: u64, max_mm
     assert!(off <= max_mm, "{state:?} {index}: centre {off:.1} mm off");
 }
 
+/// A spoon over most of an opening leaves a short arc of its inner contour, whose direct
+/// fit can be a wide flat conic instead of failing: a 141 x 58 mm ellipse 63 mm from the
+/// mouth (held-out, seed 9001, `open_spoon_0004` in auto mode, 22.8° off), or centres 56-72
+/// mm off with a given state (seeds 141421 `half_open_spoon_0022`, 314159 `_0020`, and 2027
+/// `half_open_poor_seg_0001`, whose estimate was not even flagged low). A conic with a
+/// semi-axis beyond 35 mm outlines no mouth and is now no fit (`robust::trace_and_fit`):
+/// the given state takes the partial estimate, auto mode a closed mouth. When this was
+/// written: centres 1.0-7.6 mm off, every conic within 35 mm, each flagged low.
+#[test]
+fn a_short_arc_does_not_become_a_conic_wider_than_a_mouth() {
+    use mouthpose::skin_ring::DEFAULT_RING;
+    for (seed, state, perturb, index, given) in [
+        (9001, SynthState::Open, Perturb::Spoon, 4, false),
+        (141421, SynthState::HalfOpen, Perturb::Spoon, 22, true),
+        (314159, SynthState::HalfOpen, Perturb::Spoon, 20, true),
+        (2027, SynthState::HalfOpen, Perturb::PoorSeg, 1, true),
+    ] {
+        let s = scene(seed, state, perturb, index);
+        let cfg = Config {
+            state: if given {
+                StatePolicy::Given(kernel_state(state))
+            } else {
+                StatePolicy::Auto
+            },
+            ..Config::default()
+        };
+        let e = run_fed(&s, &cfg, Some(DEFAULT_RING))
+            .unwrap_or_else(|err| panic!("{seed} {state:?} {index}: {err}"));
+        let what = format!("{seed} {state:?} {perturb:?} {index}");
+        if let mouthpose_kernel::Model::Ellipse(c) | mouthpose_kernel::Model::Circle(c) = e.model {
+            assert!(
+                c.semi_major_mm <= 35.0,
+                "{what}: a conic {:.0} x {:.0} mm",
+                2.0 * c.semi_major_mm,
+                2.0 * c.semi_minor_mm
+            );
+        }
+        let off = centre_off_mm(e.pose.centre_mm, &s);
+        assert!(off <= 12.0, "{what}: centre {off:.1} mm off");
+        assert!(e.quality.is_low(), "{what}: not flagged low");
+    }
+}
+
 /// A wide-open mouth whose tongue comes up close behind the lips: the lip surface sagged
 /// onto it (6 mm behind the ring plane at the mouth), the contour was traced round the
 /// tongue's top, 10 mm from the true centre, and the state taken for half-open or closed

@@ -68,11 +68,13 @@ pub(crate) fn estimate(
     estimate_in_state(cells, (state, source, evidence), counts)
 }
 
-/// The robust mode's state and its evidence. Never inlined, nor is [`estimate_in_state`]:
+/// The robust mode's state and its evidence (an opening's conic no wider than a mouth, as
+/// the robust mode's own estimate takes it). Never inlined, nor is [`estimate_in_state`]:
 /// their frames come one after the other, not one under the other.
 #[inline(never)]
 fn auto_state(cells: &[Voxel], counts: PointCounts) -> Result<(MouthState, StateEvidence), Error> {
-    let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, false, None)?;
+    let max_semi_mm = crate::robust::OPENING_MAX_SEMI_MM;
+    let r = crate::robust::estimate(cells, StatePolicy::Auto, counts, false, max_semi_mm, None)?;
     Ok((r.state, r.evidence))
 }
 

@@ -347,10 +347,7 @@ mod tests {
 
     #[test]
     fn each_moment_is_the_sum_of_its_monomial_over_the_points() {
-        let f = frame([12.0, -25.0, 310.0], [0.5, -0.4, 0.3]);
-        let (_, pts) = ring(&f, 0.3);
-        let origin = [19.0f32, -21.0, 304.0];
-        let m = moments_of(&pts, origin);
+        let (_, pts, origin, m) = noisy_turned_ring();
         let scaled: Vec<[f64; 3]> = pts
             .iter()
             .step_by(POINT_STRIDE as usize)
@@ -443,12 +440,19 @@ mod tests {
         m
     }
 
-    #[test]
-    fn each_sum_in_a_turned_frame_is_the_direct_sum_over_the_points() {
+    /// A noisy ring in a turned frame, and its moments about an origin a few mm off the
+    /// frame's (as the ring's own origin is).
+    fn noisy_turned_ring() -> (Frame, Vec<[f32; 3]>, [f32; 3], CurveMoments) {
         let f = frame([12.0, -25.0, 310.0], [0.5, -0.4, 0.3]);
         let (_, pts) = ring(&f, 0.3);
         let origin = [19.0f32, -21.0, 304.0];
         let m = moments_of(&pts, origin);
+        (f, pts, origin, m)
+    }
+
+    #[test]
+    fn each_sum_in_a_turned_frame_is_the_direct_sum_over_the_points() {
+        let (f, pts, origin, m) = noisy_turned_ring();
         let s = f64::from(SCALE_MM);
         let t = core::array::from_fn(|k| (origin[k] - f.origin_mm[k]) / SCALE_MM);
         let pw = form_powers(&f, t);

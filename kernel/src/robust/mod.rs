@@ -564,12 +564,26 @@ struct ContourResult {
     evidence: StateEvidence,
 }
 
+/// Traces and fits the opening's inner contour ([`trace_ring`]). A conic with a semi-axis
+/// beyond `max_semi_mm` ([`OPENING_MAX_SEMI_MM`], or unbounded) outlines no mouth: the direct
+/// fit of a short arc (a spoon over most of the opening) that came out as a wide flat
+/// ellipse rather than failing (seen: held-out `open_spoon_0004`, 141 x 58 mm, 63 mm off
+/// centre and 22.8° off). It is [`Degeneracy::NoContour`], as a failed fit is: a given
+/// opening then takes the partial estimate ([`partial_opening`]), auto mode a closed mouth.
+/// (`skin_front` first fits without the bound: a wide conic on a spoon far in front of the
+/// face is what tells it the spoon took the lips' place.)
 fn trace_and_fit(
     cells: &[Voxel],
     a: &Analysis,
     circle_model: Option<bool>,
+    max_semi_mm: f32,
 ) -> Result<ContourResult, Error> {
-    trace_ring(cells, a, Side::Inner, opening_seed(a), circle_model)
+    let r = trace_ring(cells, a, Side::Inner, opening_seed(a), circle_model)?;
+    // `!(x <= M)` also catches NaN.
+    if !(r.curve.semi_axes_mm().0 <= max_semi_mm) {
+        return Err(Error::Degenerate(Degeneracy::NoContour));
+    }
+    Ok(r)
 }
 
 /// Traces a lip boundary twice (around `c0`, then in the first fit's own coordinates) and
@@ -628,11 +642,14 @@ fn evidence_of(curve: &Curve, a: &Analysis) -> StateEvidence {
 ///
 /// `occluder_removed`: the connected-component split took an occluder out of the cloud
 /// before (`components::drop_occluders`); the estimate is flagged [`QualityFlags::OCCLUDER`].
+/// `max_opening_semi_mm`: an inner contour's conic with a larger semi-axis is no fit
+/// ([`trace_and_fit`]; [`OPENING_MAX_SEMI_MM`], or `f32::INFINITY` for none).
 pub(crate) fn estimate(
     cells: &[Voxel],
     policy: StatePolicy,
     counts: PointCounts,
     occluder_removed: bool,
+    max_opening_semi_mm: f32,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Estimate, Error> {
     let a = analyse(cells)?;
@@ -655,7 +672,15 @@ pub(crate) fn estimate(
         StatePolicy::Given(MouthState::Closed) => StateSource::Given,
         _ => {
             let reborrow = sink.as_mut().map(|s| &mut **s as &mut dyn FnMut([f32; 3]));
-            match opening(cells, &a, policy, flags, counts, reborrow)? {
+            match opening(
+                cells,
+                &a,
+                policy,
+                flags,
+                counts,
+                max_opening_semi_mm,
+                reborrow,
+            )? {
                 Opening::Estimate(e) => return Ok(e),
                 Opening::Closed => StateSource::Auto,
             }
@@ -681,23 +706,27 @@ fn opening(
     policy: StatePolicy,
     mut flags: u16,
     counts: PointCounts,
+    max_semi_mm: f32,
     contour_sink: Option<&mut dyn FnMut([f32; 3])>,
 ) -> Result<Opening, Error> {
     let (state, source, mut r) = match policy {
-        StatePolicy::Given(s) => match trace_and_fit(cells, a, Some(s == MouthState::Open)) {
-            Ok(r) => (s, StateSource::Given, r),
-            // Most of the opening hidden (a spoon, a mask eroded into the lips): the partial
-            // estimate faces by the lips' outer border, or by the lip surface.
-            Err(
-                e @ (Error::Degenerate(_) | Error::TooFewPoints { .. } | Error::NotConverged(_)),
-            ) => {
-                return partial_opening(cells, a, s, flags, counts, contour_sink)
-                    .map(Opening::Estimate)
-                    .map_err(|_| e);
+        StatePolicy::Given(s) => {
+            match trace_and_fit(cells, a, Some(s == MouthState::Open), max_semi_mm) {
+                Ok(r) => (s, StateSource::Given, r),
+                // Most of the opening hidden (a spoon, a mask eroded into the lips): the partial
+                // estimate faces by the lips' outer border, or by the lip surface.
+                Err(
+                    e
+                    @ (Error::Degenerate(_) | Error::TooFewPoints { .. } | Error::NotConverged(_)),
+                ) => {
+                    return partial_opening(cells, a, s, flags, counts, contour_sink)
+                        .map(Opening::Estimate)
+                        .map_err(|_| e);
+                }
+                Err(e) => return Err(e),
             }
-            Err(e) => return Err(e),
-        },
-        StatePolicy::Auto => match trace_and_fit(cells, a, None) {
+        }
+        StatePolicy::Auto => match trace_and_fit(cells, a, None, max_semi_mm) {
             Ok(r) => {
                 // The model was chosen from the first contour round's shape; the second
                 // round's evidence can fall on the other side of the aspect threshold. An
@@ -753,7 +782,7 @@ fn opening(
 }
 
 /// Largest plausible semi-axis of an opening, mm (a mouth is at most ~60 mm wide).
-const OPENING_MAX_SEMI_MM: f32 = 35.0;
+pub(crate) const OPENING_MAX_SEMI_MM: f32 = 35.0;
 
 /// The estimate of a given opening whose inner contour could not be fitted: a spoon or a mask
 /// eroded into the lips leaves too short an arc for an ellipse or a circle (the direct fit of

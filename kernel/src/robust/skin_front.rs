@@ -19,12 +19,22 @@
 //! from 15 to 40 mm fixed some spoons and broke others (`docs/DEVELOPING.md`, twelfth
 //! session); here only estimates that are already off are made again.
 //!
-//! Bounded: at most two estimates and one pass over the cloud more. Flash: about 0.5 KiB on
+//! An opening's conic wider than a mouth ([`super::OPENING_MAX_SEMI_MM`]) is no fit, but
+//! the first estimate takes it: the direct fit of a spoon's edge is such a conic, centred
+//! far in front of the face, and that is what tells this module the spoon took the lips'
+//! place (fresh-12 `half_open_spoon_0029`, a spoon 51 mm in front). Without the skin test
+//! firing, an estimate with such a conic is made again on the same cloud with the bound
+//! (seventeenth session: held-out `open_spoon_0004`'s 141 x 58 mm ellipse, 63 mm off
+//! centre and 22.8° off, is then taken for a closed mouth 0.6° off), and the skin test
+//! looks at that estimate too.
+//!
+//! Bounded: at most three estimates and one pass over the cloud more. Flash: about 0.5 KiB on
 //! the M4F (docs/BENCHMARKS.md).
 
 use super::components::drop_occluders;
+use super::OPENING_MAX_SEMI_MM;
 use crate::error::Error;
-use crate::estimate::{Estimate, PointCounts};
+use crate::estimate::{Estimate, Model, PointCounts};
 use crate::skin::SkinRing;
 use crate::state::StatePolicy;
 use crate::voxel::Voxel;
@@ -60,32 +70,62 @@ pub(crate) fn estimate(
 ) -> Result<Estimate, Error> {
     let mut kept = drop_occluders(cells, voxel_on);
     let mut removed = kept < cells.len();
-    let mut first_pass = true;
-    // At most two passes: the second without what lies far in front of the skin. A loop, so
-    // that the firmware has one call of the estimate here (two cost the flash it lacks).
+    // The first pass takes any conic, however wide: a spoon's, centred far in front of the
+    // face, is what the skin test catches. Once a pass has fitted a conic wider than a mouth,
+    // or the cloud has been cut, the passes take none wider than a mouth.
+    let (mut bounded, mut cut) = (false, false);
+    // At most three passes: one with a conic wider than a mouth, once more without it, once
+    // more without what lies far in front of the skin. A loop, so that the firmware has one
+    // call of the estimate here (two cost the flash it lacks).
     let estimate = loop {
-        let e = super::estimate(&cells[..kept], policy, counts, removed, None);
-        // The skin: the ring's bins round its most populated one.
-        let skin = match &e {
-            Ok(first) if first_pass => ring
-                .densest_depth_mm()
-                .and_then(|z_mm| ring.plane_near(z_mm))
-                .map(|s| s.plane)
-                .filter(|s| s.signed_distance_mm(first.pose.centre_mm) > CENTRE_FRONT_MM),
-            _ => None,
+        let max_semi_mm = if bounded {
+            OPENING_MAX_SEMI_MM
+        } else {
+            f32::INFINITY
         };
-        first_pass = false;
-        let Some(s) = skin else {
+        let e = super::estimate(&cells[..kept], policy, counts, removed, max_semi_mm, None);
+        let Ok(got) = &e else {
             break e;
         };
-        let near = super::components::move_to_end(&mut cells[..kept], |c| {
-            s.signed_distance_mm(c.centroid_mm()) > CUT_FRONT_MM
-        });
-        kept = drop_occluders(&mut cells[..near], voxel_on);
-        removed = true;
+        // The skin: the ring's bins round its most populated one.
+        let skin = ring
+            .densest_depth_mm()
+            .and_then(|z_mm| ring.plane_near(z_mm))
+            .map(|s| s.plane)
+            .filter(|s| !cut && s.signed_distance_mm(got.pose.centre_mm) > CENTRE_FRONT_MM);
+        if let Some(s) = skin {
+            let near = super::components::move_to_end(&mut cells[..kept], |c| {
+                s.signed_distance_mm(c.centroid_mm()) > CUT_FRONT_MM
+            });
+            kept = drop_occluders(&mut cells[..near], voxel_on);
+            removed = true;
+            cut = true;
+        } else if !bounded && conic_wider_than(got, OPENING_MAX_SEMI_MM) {
+            // The same cloud again, with the bound.
+        } else {
+            break e;
+        }
+        bounded = true;
     };
+    // The kept estimate's conic is within the bound either way, so the sink's run with it
+    // makes the same estimate.
     match contour_sink {
-        Some(sink) => super::estimate(&cells[..kept], policy, counts, removed, Some(sink)),
+        Some(sink) => super::estimate(
+            &cells[..kept],
+            policy,
+            counts,
+            removed,
+            OPENING_MAX_SEMI_MM,
+            Some(sink),
+        ),
         None => estimate,
+    }
+}
+
+/// `e`'s conic (an opening's ellipse or circle) has a semi-axis beyond `max_mm`.
+fn conic_wider_than(e: &Estimate, max_mm: f32) -> bool {
+    match &e.model {
+        Model::Ellipse(c) | Model::Circle(c) => c.semi_major_mm > max_mm,
+        Model::Quadric(_) => false,
     }
 }
