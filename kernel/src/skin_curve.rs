@@ -214,9 +214,10 @@ impl CurveMoments {
             expand(&pw[1], q, &mut |ev, cv| {
                 // w^0 = 1 (the constant's term alone, `pw[2][3][0]` = 1); w^1 = l_x x + l_y y
                 // + l_z z + l_0 (`pw[2][k][1]` = l_k).
+                let base = [eu[0] + ev[0], eu[1] + ev[1], eu[2] + ev[2]];
                 let mut s = 0.0f32;
                 for k in if r > 0 { 0..4 } else { 3..4 } {
-                    let mut e = [eu[0] + ev[0], eu[1] + ev[1], eu[2] + ev[2]];
+                    let mut e = base;
                     if k < 3 {
                         e[k] += 1;
                     }

@@ -74,6 +74,12 @@ pub(crate) fn estimate(
     // face, is what the skin test catches. Once a pass has fitted a conic wider than a mouth,
     // or the cloud has been cut, the passes take none wider than a mouth.
     let (mut bounded, mut cut) = (false, false);
+    // The skin: the ring's bins round its most populated one (the ring does not change
+    // between passes).
+    let skin = ring
+        .densest_depth_mm()
+        .and_then(|z_mm| ring.plane_near(z_mm))
+        .map(|s| s.plane);
     // At most three passes: one with a conic wider than a mouth, once more without it, once
     // more without what lies far in front of the skin. A loop, so that the firmware has one
     // call of the estimate here (two cost the flash it lacks).
@@ -87,13 +93,9 @@ pub(crate) fn estimate(
         let Ok(got) = &e else {
             break e;
         };
-        // The skin: the ring's bins round its most populated one.
-        let skin = ring
-            .densest_depth_mm()
-            .and_then(|z_mm| ring.plane_near(z_mm))
-            .map(|s| s.plane)
-            .filter(|s| !cut && s.signed_distance_mm(got.pose.centre_mm) > CENTRE_FRONT_MM);
-        if let Some(s) = skin {
+        let in_front =
+            skin.filter(|s| !cut && s.signed_distance_mm(got.pose.centre_mm) > CENTRE_FRONT_MM);
+        if let Some(s) = in_front {
             let near = super::components::move_to_end(&mut cells[..kept], |c| {
                 s.signed_distance_mm(c.centroid_mm()) > CUT_FRONT_MM
             });
